@@ -1,0 +1,41 @@
+"""The ``flatlands`` console command: one subcommand per module in ``flatlands.commands``."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from flatlands import __version__
+from flatlands.errors import FlatLandsDataError
+
+SUBCOMMANDS: tuple[str, ...] = ("methods", "validate", "pack", "predict", "evaluate")
+"""Modules of ``flatlands.commands``; each defines ``register(subparsers)``."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="flatlands",
+        description="FlatLands: BEV floor-map completion from a single egocentric view.",
+    )
+    parser.add_argument("--version", action="version", version=f"flatlands {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in SUBCOMMANDS:
+        importlib.import_module(f"flatlands.commands.{name}").register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point. Returns the exit status (0 ok, 2 bad input)."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FlatLandsDataError as error:
+        print(f"flatlands {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

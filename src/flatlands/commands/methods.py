@@ -1,0 +1,24 @@
+"""``flatlands methods``: list the registered completion methods."""
+
+from __future__ import annotations
+
+import argparse
+
+from flatlands.methods import method_classes
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "methods", help="list the registered completion methods",
+        description="List the registered completion methods with their kind.",
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    for name, cls in method_classes().items():
+        kind = "stochastic" if cls.stochastic else "deterministic"
+        weights = "needs --checkpoint" if cls.needs_checkpoint else "no checkpoint"
+        summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        print(f"{name:<16} {kind:<13} {weights:<18} {summary}")
+    return 0

@@ -1,0 +1,57 @@
+"""Registry of completion methods by name (``flatlands methods`` lists it)."""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Any
+
+from flatlands.methods.base import CompletionMethod
+
+_REGISTRY: dict[str, type[CompletionMethod]] = {}
+
+_BUILTIN_MODULES: tuple[str, ...] = ("flatlands.methods.naive",)
+"""Modules whose import registers the built-in methods."""
+
+
+def register_method(cls: type[CompletionMethod]) -> type[CompletionMethod]:
+    """Class decorator: register ``cls`` under ``cls.name``."""
+    if not cls.name:
+        raise ValueError(f"{cls.__name__} has no name")
+    if cls.name in _REGISTRY and _REGISTRY[cls.name] is not cls:
+        raise ValueError(f"method name {cls.name!r} registered twice")
+    _REGISTRY[cls.name] = cls
+    return cls
+
+
+def _load_builtins() -> None:
+    for module in _BUILTIN_MODULES:
+        importlib.import_module(module)
+
+
+def method_classes() -> dict[str, type[CompletionMethod]]:
+    """All registered methods, name -> class, in registration order."""
+    _load_builtins()
+    return dict(_REGISTRY)
+
+
+def create_method(
+    name: str, checkpoint: str | Path | None = None, **options: Any
+) -> CompletionMethod:
+    """Build the method ``name``; learned methods load weights from ``checkpoint``.
+
+    Raises:
+        KeyError: unknown name (the message lists the registered ones).
+        ValueError: a checkpoint is required and missing, or given to a method without one.
+    """
+    classes = method_classes()
+    if name not in classes:
+        raise KeyError(f"unknown method {name!r}; registered: {', '.join(classes)}")
+    cls = classes[name]
+    if cls.needs_checkpoint:
+        if checkpoint is None:
+            raise ValueError(f"method {name!r} needs --checkpoint")
+        return cls.from_checkpoint(Path(checkpoint), **options)  # type: ignore[attr-defined]
+    if checkpoint is not None:
+        raise ValueError(f"method {name!r} takes no checkpoint")
+    return cls(**options)
