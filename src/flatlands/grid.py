@@ -77,7 +77,7 @@ def area_pool(maps: np.ndarray, factor: int) -> np.ndarray:
 def area_pool_binary(maps: np.ndarray, factor: int) -> np.ndarray:
     """Area-pool a binary map and binarise at >= 0.5 (SPEC §1). Returns bool ``(..., h, w)``."""
     if factor == 1:
-        return maps.astype(bool, copy=True)
+        return np.asarray(maps) >= 0.5  # same threshold as the pooled path, also for floats
     return area_pool(maps, factor) >= 0.5
 
 

@@ -146,7 +146,8 @@ def assemble_completion(
     predicted_floor = prediction if prediction.dtype == np.bool_ else prediction >= 0.5
     evidence, mask = np.asarray(observed_floor, bool), np.asarray(unobserved, bool)
     if prediction.ndim == evidence.ndim + 1:
-        evidence, mask = evidence[:, None], mask[:, None]
+        # K axis just before (H, W), so (H, W) evidence with (K, H, W) also lines up
+        evidence, mask = evidence[..., None, :, :], mask[..., None, :, :]
     elif prediction.ndim != evidence.ndim:
         raise ValueError(
             f"prediction of shape {prediction.shape} does not match evidence {evidence.shape}"

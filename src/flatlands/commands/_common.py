@@ -1,0 +1,41 @@
+"""Arguments shared by the data-reading subcommands."""
+
+from __future__ import annotations
+
+import argparse
+
+from flatlands.io.release import DEFAULT_OOD_SOURCES
+
+
+def add_data_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add --data, --split, --limit, --batch-size, --ood-source and --skip-invalid."""
+    parser.add_argument("--data", required=True,
+                        help="release folder, release .zip, or packed store (flatlands pack)")
+    parser.add_argument("--split", default="test",
+                        help="split to use: train, val, test, or 'all' (default: test)")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N observations")
+    parser.add_argument("--batch-size", type=int, default=16,
+                        help="observations per batch (default: 16)")
+    parser.add_argument("--ood-source", action="append", default=None, metavar="NAME",
+                        help="source marked OOD (repeatable; default: "
+                        f"{', '.join(DEFAULT_OOD_SOURCES)})")
+    parser.add_argument("--skip-invalid", action="store_true",
+                        help="skip and count invalid observations instead of stopping")
+
+
+def add_method_arguments(parser: argparse.ArgumentParser, required: bool) -> None:
+    """``--method``, ``--checkpoint``, ``--samples``, ``--seed``."""
+    parser.add_argument("--method", required=required,
+                        help="registered method (flatlands methods)")
+    parser.add_argument("--checkpoint", default=None, help="model folder of a learned method")
+    parser.add_argument("--samples", "-K", type=int, default=1, help="samples K per observation")
+    parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+
+
+def split_value(split: str) -> str | None:
+    """``all`` means every split."""
+    return None if split == "all" else split
+
+
+def ood_sources(args: argparse.Namespace) -> tuple[str, ...]:
+    return tuple(args.ood_source) if args.ood_source else DEFAULT_OOD_SOURCES

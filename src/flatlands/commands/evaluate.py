@@ -1,0 +1,66 @@
+"""``flatlands evaluate``: score a method or a predictions folder; compare several runs."""
+
+from __future__ import annotations
+
+import argparse
+
+from flatlands.commands._common import (
+    add_data_arguments,
+    add_method_arguments,
+    ood_sources,
+    split_value,
+)
+from flatlands.evaluation.runner import compare, evaluate
+from flatlands.evaluation.sources import PredictionSamples, method_source
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "evaluate", help="score a method (or a predictions folder) with the paper's protocol",
+        description="Score a method or a predictions folder on a release folder, zip or packed "
+        "store. Writes OUT/per_observation.csv, OUT/summary.json and OUT/tables.md; a rerun "
+        "resumes. With --compare OUT1 OUT2 ..., combine finished runs into one table.",
+    )
+    parser.add_argument("--compare", nargs="+", metavar="RUN", default=None,
+                        help="combine finished evaluate outputs into one comparison table")
+    parser.add_argument("--predictions", default=None,
+                        help="score this predictions folder (flatlands predict format)")
+    parser.add_argument("--out", default=None, help="output folder OUT")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="discard an earlier run in OUT instead of resuming it")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    data = parser.add_argument_group("data")
+    add_data_arguments(data)
+    for action in data._group_actions:
+        if action.dest == "data":
+            action.required = False
+    add_method_arguments(parser, required=False)
+    parser.set_defaults(func=run, _parser=parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    parser: argparse.ArgumentParser = args._parser
+    if args.compare:
+        print(compare(args.compare, args.out))
+        return 0
+    if args.data is None or args.out is None:
+        parser.error("--data and --out are required (or use --compare)")
+    if (args.method is None) == (args.predictions is None):
+        parser.error("give exactly one of --method and --predictions")
+    if args.predictions is not None:
+        source = PredictionSamples(args.predictions)
+    else:
+        source = method_source(args.method, args.checkpoint, args.samples, args.seed)
+    summary = evaluate(
+        args.data, source, args.out, split=split_value(args.split), batch_size=args.batch_size,
+        limit=args.limit, ood_sources=ood_sources(args), skip_invalid=args.skip_invalid,
+        overwrite=args.overwrite, progress=not args.quiet,
+    )
+    fidelity = summary["fidelity"]
+    print(f"{summary['method']}: N = {summary['n']} "
+          f"(ID {summary['n_id']}, OOD {summary['n_ood']}); "
+          f"ID IoU {fidelity['ID']['iou'][0]:.3f}, OOD IoU {fidelity['OOD']['iou'][0]:.3f}; "
+          f"results in {args.out}")
+    if summary["skipped_invalid"]:
+        print(f"{summary['skipped_invalid']} invalid observations skipped")
+    return 0

@@ -1,0 +1,40 @@
+"""``flatlands predict``: write a method's K completions per observation to a folder."""
+
+from __future__ import annotations
+
+import argparse
+
+from flatlands.commands._common import (
+    add_data_arguments,
+    add_method_arguments,
+    ood_sources,
+    split_value,
+)
+from flatlands.evaluation.predict import predict
+from flatlands.evaluation.sources import method_source
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "predict", help="write K clamped completions per observation as PRED/<obs_id>.npz",
+        description="Run a method over a data set and write each observation's K clamped "
+        "completions as PRED/<obs_id>.npz (bool array 'samples', shape (K, 256, 256)). "
+        "Resumable: existing files are kept.",
+    )
+    add_data_arguments(parser)
+    add_method_arguments(parser, required=True)
+    parser.add_argument("--out", required=True, help="predictions folder PRED")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    source = method_source(args.method, args.checkpoint, args.samples, args.seed)
+    counts = predict(
+        args.data, source, args.out, split=split_value(args.split), batch_size=args.batch_size,
+        limit=args.limit, ood_sources=ood_sources(args), skip_invalid=args.skip_invalid,
+        progress=not args.quiet,
+    )
+    print(f"wrote {counts['written']} predictions to {args.out} "
+          f"({counts['existing']} already there, {counts['skipped_invalid']} invalid skipped)")
+    return 0

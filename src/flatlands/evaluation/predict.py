@@ -1,0 +1,70 @@
+"""Write a method's K clamped completions per observation to a predictions folder."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.sources import MethodSamples
+from flatlands.io.data import open_observations
+from flatlands.io.release import DEFAULT_OOD_SOURCES
+from flatlands.predictions import prediction_path, read_info, write_info, write_prediction
+
+
+def predict(
+    data: str | Path,
+    source: MethodSamples,
+    out: str | Path,
+    *,
+    split: str | None = "test",
+    batch_size: int = 16,
+    limit: int | None = None,
+    ood_sources: Sequence[str] = DEFAULT_OOD_SOURCES,
+    skip_invalid: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Write ``OUT/<obs_id>.npz`` (bool ``samples`` ``(K, 256, 256)``) for each observation.
+
+    Resumable: observations whose file exists are skipped (files are written atomically,
+    so an existing file is complete). A folder written with other settings is refused.
+
+    Returns:
+        ``{"written": n, "existing": n, "skipped_invalid": n}``.
+    """
+    out = Path(out)
+    info = {**source.describe(), "split": split}
+    previous = read_info(out) if out.exists() else {}
+    if previous and previous != info:
+        changed = sorted(k for k in info.keys() | previous.keys() if info.get(k) != previous.get(k))
+        raise FlatLandsDataError(out / "predictions.json",
+                                 f"written with other settings ({', '.join(changed)})")
+    out.mkdir(parents=True, exist_ok=True)
+    write_info(out, info)
+    observations = open_observations(data, split=split, ood_sources=tuple(ood_sources),
+                                     skip_invalid=skip_invalid)
+    count = len(observations) if limit is None else min(limit, len(observations))
+    written = existing = invalid = 0
+    bar = tqdm(total=count, desc=f"predict {source.label}", unit="obs", disable=not progress)
+    for start in range(0, count, batch_size):
+        batch = []
+        for index in range(start, min(start + batch_size, count)):
+            if prediction_path(out, observations.entries[index].obs_id).exists():
+                existing += 1
+                continue
+            try:
+                batch.append(observations[index])
+            except FlatLandsDataError:
+                if not skip_invalid:
+                    raise
+                invalid += 1
+        if batch:
+            for obs, samples in zip(batch, source(batch), strict=True):
+                write_prediction(out, obs.obs_id, samples)
+                written += 1
+        bar.update(min(start + batch_size, count) - start)
+    bar.close()
+    return {"written": written, "existing": existing, "skipped_invalid": invalid}

@@ -1,0 +1,89 @@
+"""Score a batch of K-sample completions against its observations: one record per observation.
+
+A record holds the observation's attributes (split, source, OOD flag, r_cond, floor
+prevalence, difficulty, tier, hard-subset flag) and every per-observation metric the
+paper's tables aggregate (SPEC §5).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from flatlands import metrics
+from flatlands.observation import Observation
+from flatlands.quantities import benchmark_tier, difficulty, floor_prevalence, is_hard, r_cond
+
+BOUNDARY_RADIUS: int = 7
+"""Boundary study radius r in cells (SPEC §5)."""
+
+ATTRIBUTE_COLUMNS: tuple[str, ...] = (
+    "obs_id", "split", "source", "ood", "r_cond", "floor_prevalence", "difficulty", "tier", "hard",
+)
+METRIC_COLUMNS: tuple[str, ...] = (
+    "umr", "iou", "f1", "iou_best", "umr_best", "f1_best", "iou_mean", "mes", "var",
+    "var_interior", "var_boundary",
+)
+"""Per-observation metrics: ``umr/iou/f1`` of the first sample, ``*_best`` of the
+best-IoU sample (oracle best-of-K), the stochastic metrics, and the boundary study."""
+
+
+def stack_evidence(observations: Sequence[Observation]) -> dict[str, np.ndarray]:
+    """Stack the maps of a batch: bool ``(N, H, W)`` arrays keyed by map name."""
+    return {
+        name: np.stack([getattr(obs, name) for obs in observations])
+        for name in ("floor", "valid", "observed_floor", "unobserved")
+    }
+
+
+def score_batch(
+    observations: Sequence[Observation], samples: np.ndarray
+) -> list[dict[str, Any]]:
+    """Score K completions per observation.
+
+    Args:
+        observations: N observations (canonical grid).
+        samples: bool ``(N, K, H, W)`` clamped completions, in the observations' order.
+
+    Returns:
+        N records (dicts) with :data:`ATTRIBUTE_COLUMNS`, :data:`METRIC_COLUMNS` and
+        ``best_of_k`` (list of K floats: best-of-k IoU over the first k samples).
+    """
+    maps = stack_evidence(observations)
+    region = maps["unobserved"] & maps["valid"]
+    first = metrics.fidelity(samples[:, 0], maps["floor"], region)
+    spread = metrics.stochastic(samples, maps["floor"], region)
+    curve = metrics.best_of_k_curve(samples, maps["floor"], region)
+    boundary = metrics.boundary_variance(
+        samples, maps["floor"], maps["unobserved"], radius=BOUNDARY_RADIUS
+    )
+    ratio = r_cond(maps["observed_floor"], maps["floor"])
+    prevalence = floor_prevalence(maps["floor"], region)
+    values = {
+        "r_cond": ratio,
+        "floor_prevalence": prevalence,
+        "difficulty": difficulty(ratio),
+        "tier": benchmark_tier(ratio),
+        "hard": is_hard(ratio, prevalence),
+        "umr": first["umr"], "iou": first["iou"], "f1": first["f1"],
+        "iou_best": spread["iou_best"], "umr_best": spread["umr_best"],
+        "f1_best": spread["f1_best"], "iou_mean": spread["iou_mean"],
+        "mes": spread["mes"], "var": spread["var"],
+        "var_interior": boundary["var_interior"], "var_boundary": boundary["var_boundary"],
+    }
+    records = []
+    for i, obs in enumerate(observations):
+        record: dict[str, Any] = {
+            "obs_id": obs.obs_id, "split": obs.split or "", "source": obs.source,
+            "ood": int(bool(obs.ood)),
+        }
+        for column, array in values.items():
+            value = array[i]
+            record[column] = value.item() if hasattr(value, "item") else value
+        record["tier"] = str(values["tier"][i])
+        record["hard"] = int(bool(values["hard"][i]))
+        record["best_of_k"] = [float(v) for v in curve[i]]
+        records.append(record)
+    return records

@@ -1,0 +1,81 @@
+"""Where the K samples of each observation come from: a registered method or a
+predictions folder. The evaluator treats both alike."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flatlands.errors import FlatLandsDataError
+from flatlands.methods import CompletionMethod, create_method, observation_seed
+from flatlands.observation import Observation
+from flatlands.predictions import read_info, read_prediction
+
+
+class MethodSamples:
+    """Samples drawn from a completion method, seeded per observation id.
+
+    Args:
+        method: the completion method.
+        samples: K.
+        seed: run seed; observation ``i`` uses ``observation_seed(seed, obs_id)``, so its
+            samples do not depend on batch size, order or resumption.
+    """
+
+    def __init__(self, method: CompletionMethod, samples: int, seed: int,
+                 checkpoint: str | None = None) -> None:
+        self.method, self.samples, self.seed, self.checkpoint = method, samples, seed, checkpoint
+        self.label = method.name
+
+    def describe(self) -> dict[str, Any]:
+        """The settings that determine the samples (recorded in ``run.json``)."""
+        return {"method": self.method.name, "checkpoint": self.checkpoint,
+                "samples": self.samples, "seed": self.seed}
+
+    def __call__(self, observations: Sequence[Observation]) -> np.ndarray:
+        """bool ``(N, K, H, W)`` clamped completions."""
+        observed_floor = np.stack([obs.observed_floor for obs in observations])
+        unobserved = np.stack([obs.unobserved for obs in observations])
+        seeds = [observation_seed(self.seed, obs.obs_id) for obs in observations]
+        return self.method.complete(observed_floor, unobserved, self.samples, seeds)
+
+
+class PredictionSamples:
+    """Samples read from a ``flatlands predict`` folder (or any folder of the same format).
+
+    Every observation must have the same K; the first file read fixes it.
+    """
+
+    def __init__(self, folder: str | Path, label: str | None = None) -> None:
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise FlatLandsDataError(self.folder, "predictions folder does not exist")
+        self.info = read_info(self.folder)
+        self.label = label or self.info.get("method") or self.folder.name
+        self.samples: int | None = self.info.get("samples")
+
+    def describe(self) -> dict[str, Any]:
+        return {"predictions": str(self.folder.resolve()), "method": self.label,
+                "samples": self.samples}
+
+    def __call__(self, observations: Sequence[Observation]) -> np.ndarray:
+        batch = [read_prediction(self.folder, obs) for obs in observations]
+        for obs, samples in zip(observations, batch, strict=True):
+            if self.samples is None:
+                self.samples = samples.shape[0]
+            if samples.shape[0] != self.samples:
+                raise FlatLandsDataError(
+                    f"{self.folder / (obs.obs_id + '.npz')} (observation {obs.obs_id})",
+                    f"has {samples.shape[0]} samples, expected K = {self.samples} like the others",
+                )
+        return np.stack(batch)
+
+
+def method_source(name: str, checkpoint: str | None, samples: int, seed: int,
+                  **options: Any) -> MethodSamples:
+    """Build the sample source of a registered method."""
+    method = create_method(name, checkpoint, **options)
+    return MethodSamples(method, samples, seed, checkpoint=checkpoint)

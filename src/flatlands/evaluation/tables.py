@@ -1,0 +1,227 @@
+"""The paper's tables from per-observation records: a summary dict per method and
+Markdown tables with one row per method (one method is the one-row case).
+
+Statistics are mean and population std over observations (NaN ignored). For K > 1 the
+fidelity, per-tier and hard-subset tables report the oracle best-of-K sample (the
+best-IoU sample's UMR, IoU, F1), as the paper does; the first-sample table reports the
+first sample of every method.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from flatlands.metrics import mean_std
+
+Record = dict[str, Any]
+Stat = list[float]  # [mean, std]
+
+GROUPS: tuple[str, ...] = ("ID", "OOD")
+TIERS: tuple[tuple[str, str], ...] = (
+    ("easy", "ID"), ("easy", "OOD"), ("learnable", "ID"), ("learnable", "OOD"),
+)
+
+
+def _stat(records: Sequence[Record], column: str) -> Stat:
+    values = np.array([r[column] for r in records], dtype=np.float64)
+    mean, std = mean_std(values)
+    return [mean, std]
+
+
+def _group(records: Sequence[Record], group: str) -> list[Record]:
+    return [r for r in records if bool(r["ood"]) == (group == "OOD")]
+
+
+def _fidelity(records: Sequence[Record], best: bool) -> dict[str, Any]:
+    suffix = "_best" if best else ""
+    return {"n": len(records),
+            **{name: _stat(records, name + suffix) for name in ("umr", "iou", "f1")}}
+
+
+def _stochastic(records: Sequence[Record]) -> dict[str, Any]:
+    return {"n": len(records),
+            **{name: _stat(records, name) for name in ("mes", "iou_mean", "iou_best", "var")}}
+
+
+def _k_curve(records: Sequence[Record], samples: int) -> list[Stat]:
+    if not records:
+        return [[float("nan"), float("nan")] for _ in range(samples)]
+    curve = np.array([r["best_of_k"] for r in records], dtype=np.float64)
+    return [list(mean_std(curve[:, k])) for k in range(curve.shape[1])]
+
+
+def summarize(records: Sequence[Record], method: str, samples: int) -> dict[str, Any]:
+    """Aggregate per-observation records into every table of the paper for one method.
+
+    Args:
+        records: per-observation dicts from :func:`flatlands.evaluation.scoring.score_batch`.
+        method: the row label.
+        samples: K.
+    """
+    best = samples > 1
+    hard = [r for r in records if r["hard"]]
+    sources = sorted({r["source"] for r in records})
+    return {
+        "method": method,
+        "samples": samples,
+        "n": len(records),
+        "n_id": len(_group(records, "ID")),
+        "n_ood": len(_group(records, "OOD")),
+        "fidelity": {g: _fidelity(_group(records, g), best) for g in GROUPS},
+        "stochastic": {g: _stochastic(_group(records, g)) for g in GROUPS},
+        "first_sample": {**_fidelity(records, best=False),
+                         "iou_mean": _stat(records, "iou_mean"), "mes": _stat(records, "mes")},
+        "tiers": {
+            f"{tier}-{g}": {
+                **_fidelity(subset, best), **_stochastic(subset),
+            }
+            for tier, g in TIERS
+            for subset in [[r for r in _group(records, g) if r["tier"] == tier]]
+        },
+        "sources": {
+            source: {**_fidelity(subset, best), **_stochastic(subset),
+                     "ood": int(any(r["ood"] for r in subset))}
+            for source in sources
+            for subset in [[r for r in records if r["source"] == source]]
+        },
+        "hard": {
+            **_fidelity(hard, best), **_stochastic(hard),
+            "n_id": len(_group(hard, "ID")), "n_ood": len(_group(hard, "OOD")),
+            "r_cond": _stat(hard, "r_cond"), "floor_prevalence": _stat(hard, "floor_prevalence"),
+        },
+        "k_sensitivity": {g: _k_curve(_group(records, g), samples) for g in GROUPS},
+        "boundary": {
+            "var_interior": _stat(records, "var_interior"),
+            "var_boundary": _stat(records, "var_boundary"),
+        },
+    }
+
+
+# --- Markdown -------------------------------------------------------------------------------
+
+
+def _fmt(stat: Stat | float, std: bool = True) -> str:
+    mean, spread = (stat[0], stat[1]) if isinstance(stat, list) else (stat, float("nan"))
+    if not np.isfinite(mean):
+        return "–"
+    if std and np.isfinite(spread):
+        return f"{mean:.3f} ± {spread:.3f}"
+    return f"{mean:.3f}"
+
+
+def _sci(stat: Stat) -> str:
+    return "–" if not np.isfinite(stat[0]) else f"{stat[0]:.2e}"
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _rows(summaries: Sequence[dict[str, Any]],
+          cells: Callable[[dict[str, Any]], list[str]]) -> list[list[str]]:
+    return [[s["method"], str(s["samples"]), *cells(s)] for s in summaries]
+
+
+def render_tables(summaries: Sequence[dict[str, Any]]) -> str:
+    """All tables as Markdown, one row per method summary."""
+    if not summaries:
+        raise ValueError("no summaries to render")
+    parts: list[str] = ["# FlatLands evaluation", ""]
+    counts = ", ".join(f"{s['method']}: N = {s['n']} (ID {s['n_id']}, OOD {s['n_ood']})"
+                       for s in summaries)
+    parts += [f"Observations — {counts}.", ""]
+
+    def section(title: str, note: str, header: Sequence[str], rows: list[list[str]]) -> None:
+        parts.extend([f"## {title}", "", note, "", _table(header, rows), ""])
+
+    metric_heads = ["UMR ↓", "IoU ↑", "F1 ↑"]
+    section(
+        "Fidelity", "Mean ± std on M_eval; methods with K > 1 report the oracle best-of-K sample.",
+        ["Method", "K", *[f"{g} {m}" for g in GROUPS for m in metric_heads]],
+        _rows(summaries, lambda s: [_fmt(s["fidelity"][g][m]) for g in GROUPS
+                                    for m in ("umr", "iou", "f1")]),
+    )
+    section(
+        "Stochastic calibration", "MES: masked energy score; IoU_m: mean-of-K IoU; "
+        "Var: mean per-cell variance on M_eval.",
+        ["Method", "K", *[f"{g} {m}" for g in GROUPS for m in ("MES ↓", "IoU_m ↑", "Var")]],
+        _rows(summaries, lambda s: [_fmt(s["stochastic"][g][m]) for g in GROUPS
+                                    for m in ("mes", "iou_mean", "var")]),
+    )
+    section(
+        "First-sample fidelity", "All test observations; the first sample of every method.",
+        ["Method", "K", *metric_heads, "IoU_m ↑", "MES ↓"],
+        _rows(summaries, lambda s: [_fmt(s["first_sample"][m], std=False)
+                                    for m in ("umr", "iou", "f1", "iou_mean", "mes")]),
+    )
+    tier_names = [f"{t}-{g}" for t, g in TIERS]
+    sizes = "; ".join(f"{name} N = {summaries[0]['tiers'][name]['n']}" for name in tier_names)
+    section(
+        "Per tier: fidelity", f"Easy: r_cond > 0.20; Learnable: 0.10 <= r_cond <= 0.20. {sizes}.",
+        ["Method", "K", *[f"{name} {m}" for name in tier_names for m in ("IoU ↑", "F1 ↑")]],
+        _rows(summaries, lambda s: [_fmt(s["tiers"][name][m], std=False)
+                                    for name in tier_names for m in ("iou", "f1")]),
+    )
+    section(
+        "Per tier: stochastic calibration", "MES, best-of-K IoU and Var per tier.",
+        ["Method", "K", *[f"{name} {m}" for name in tier_names
+                          for m in ("MES ↓", "IoU_b ↑", "Var")]],
+        _rows(summaries, lambda s: [_fmt(s["tiers"][name][m], std=False) for name in tier_names
+                                    for m in ("mes", "iou_best", "var")]),
+    )
+    sources = sorted({name for s in summaries for name in s["sources"]})
+    source_rows = []
+    for s in summaries:
+        for name in sources:
+            entry = s["sources"].get(name)
+            if entry is None:
+                continue
+            source_rows.append([
+                s["method"], str(s["samples"]), name + (" (OOD)" if entry["ood"] else ""),
+                str(entry["n"]),
+                *[_fmt(entry[m]) for m in ("umr", "iou", "f1", "mes", "iou_mean", "var")],
+            ])
+    parts.extend([
+        "## Per source data set", "", "Fidelity (best-of-K for K > 1) and stochastic summary.", "",
+        _table(["Method", "K", "Source", "N", *metric_heads, "MES ↓", "IoU_m ↑", "Var"],
+               source_rows), "",
+    ])
+    hard = summaries[0]["hard"]
+    section(
+        "Hard subset",
+        f"r_cond <= 0.20 and floor prevalence < 0.50: N = {hard['n']} (ID {hard['n_id']}, "
+        f"OOD {hard['n_ood']}), mean r_cond {_fmt(hard['r_cond'], std=False)}, "
+        f"mean floor prevalence {_fmt(hard['floor_prevalence'], std=False)}.",
+        ["Method", "K", *metric_heads, "MES ↓", "IoU_b ↑", "IoU_m ↑", "Var"],
+        _rows(summaries, lambda s: [_fmt(s["hard"][m]) for m in
+                                    ("umr", "iou", "f1", "mes", "iou_best", "iou_mean", "var")]),
+    )
+    max_k = max(s["samples"] for s in summaries)
+    k_rows = []
+    for s in summaries:
+        for g in GROUPS:
+            curve = s["k_sensitivity"][g]
+            k_rows.append([s["method"], g, *[_fmt(curve[k]) if k < len(curve) else "–"
+                                            for k in range(max_k)]])
+    parts.extend([
+        "## K-sensitivity", "", "Best-of-k IoU over the first k samples.", "",
+        _table(["Method", "Split", *[f"k = {k + 1}" for k in range(max_k)]], k_rows), "",
+    ])
+
+    def boundary_cells(s: dict[str, Any]) -> list[str]:
+        interior, edge = s["boundary"]["var_interior"], s["boundary"]["var_boundary"]
+        ratio = edge[0] / interior[0] if interior[0] > 0 else float("nan")
+        return [_sci(interior), _sci(edge), "–" if not np.isfinite(ratio) else f"{ratio:.1f}×"]
+
+    section(
+        "Boundary variance", "Mean per-cell variance on the interior (>= 7 cells from GT "
+        "non-floor) and boundary (within 7 cells of a floor edge) parts of U.",
+        ["Method", "K", "Var interior", "Var boundary", "ratio"],
+        _rows(summaries, boundary_cells),
+    )
+    return "\n".join(parts)

@@ -1,0 +1,251 @@
+"""One way to open FlatLands data, whatever its format: :func:`open_observations`.
+
+A packed store (``flatlands pack``) and a release (PNG folders, unpacked or the zip) come
+back as sequences that behave the same: ``len``, ``obs[i]`` (an :class:`Observation`,
+checked), iteration, ``.entries`` (one :class:`ObservationEntry` per observation, listed
+before any map is read) and ``.errors`` (bad observations skipped; always empty for a
+store, which holds only checked observations).
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from flatlands.errors import FlatLandsDataError
+from flatlands.io.release import (
+    DEFAULT_OOD_SOURCES,
+    MAP_FILES,
+    METADATA_FILE,
+    Release,
+    ReleaseEntry,
+    canonical_split,
+    decode_metadata,
+    metadata_source,
+)
+from flatlands.io.store import (
+    MANIFEST_NAME,
+    UNSPLIT,
+    ObservationEntry,
+    PackedStore,
+    is_store,
+)
+from flatlands.observation import Observation
+
+_REQUIRED_FILES: tuple[str, ...] = (METADATA_FILE, *MAP_FILES.values())
+
+
+def _wanted_split(split: str | None, where: Path) -> str | None:
+    """Canonical split of a ``split`` argument; ``unsplit`` stays ``unsplit``."""
+    if split is None or split == UNSPLIT:
+        return split
+    wanted = canonical_split(split)
+    if wanted is None:
+        raise FlatLandsDataError(
+            str(where), f"no split {split!r}: choose train, val, test or {UNSPLIT}"
+        )
+    return wanted
+
+
+class ReleaseObservations:
+    """The observations of a release (folder or zip), optionally one split, as a sequence.
+
+    Opening lists every observation folder and reads its ``metadata.json`` (not its PNGs)
+    to learn its split, source and OOD flag, so :attr:`entries` is complete before any map
+    is decoded. Observations outside the wanted split whose split folder already decides
+    are not read at all. ``obs[i]`` reads and checks one observation (map-level errors such
+    as wrong sizes, non-binary values or broken invariants are raised there).
+
+    Picklable, so it can be handed to DataLoader workers (the release reopens a zip per
+    process).
+
+    Args:
+        path: release folder or ``.zip`` archive.
+        split: ``train``, ``val``/``validation``, ``test``, ``unsplit`` (observations
+            without a split), or None for all.
+        ood_sources: source names declared out-of-distribution.
+        skip_invalid: an observation whose folder lacks a file or whose metadata is bad is
+            left out and its error kept in :attr:`errors` (instead of raised); iteration
+            also skips and records observations whose maps are bad.
+        progress: show a tqdm progress bar while listing.
+
+    Attributes:
+        release: the underlying :class:`~flatlands.io.release.Release`.
+        entries: the listed observations, in release order.
+        errors: the errors of skipped observations.
+
+    Raises:
+        FlatLandsDataError: no such folder/archive, no observation folder, an unknown
+            split name, or (without ``skip_invalid``) the first bad folder or metadata.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        split: str | None = None,
+        ood_sources: Iterable[str] = DEFAULT_OOD_SOURCES,
+        skip_invalid: bool = False,
+        progress: bool = False,
+    ) -> None:
+        self.release = Release(path, ood_sources=ood_sources)
+        self.path = self.release.path
+        self.split = split
+        self.skip_invalid = skip_invalid
+        self.errors: list[FlatLandsDataError] = []
+        self.entries: list[ObservationEntry] = []
+        self._chosen: list[ReleaseEntry] = []
+        if not self.release.entries:
+            raise FlatLandsDataError(str(self.path), "no observation folders found")
+        wanted = _wanted_split(split, self.path)
+        folder_decides = self.release.split_from == "folder"
+        archive = zipfile.ZipFile(self.path) if self.release.is_archive else None
+        try:
+            for entry in tqdm(self.release.entries, desc="listing", unit="obs",
+                              disable=not progress):
+                if (wanted is not None and folder_decides and entry.folder_split is not None
+                        and entry.folder_split != wanted):
+                    continue  # its split folder already says it is not wanted
+                try:
+                    listed = self._list(entry, archive)
+                except FlatLandsDataError as error:
+                    if not skip_invalid:
+                        raise
+                    self.errors.append(error)
+                    continue
+                if wanted is None or (listed.split or UNSPLIT) == wanted:
+                    self.entries.append(listed)
+                    self._chosen.append(entry)
+        finally:
+            if archive is not None:
+                archive.close()
+
+    def _list(self, entry: ReleaseEntry, archive: zipfile.ZipFile | None) -> ObservationEntry:
+        """Split, source and OOD flag of one observation folder, from its metadata.json."""
+        for name in _REQUIRED_FILES:
+            if name not in entry.files:
+                raise FlatLandsDataError(self.release.where(entry, name), f"missing {name}")
+        metadata = self._metadata(entry, archive)
+        source = metadata_source(metadata) or entry.folder_source or "unknown"
+        return ObservationEntry(
+            obs_id=entry.obs_id, location=self.release.where(entry),
+            split=self._split(entry, metadata), source=source,
+            ood=source in self.release.ood_sources,
+        )
+
+    def _metadata(self, entry: ReleaseEntry, archive: zipfile.ZipFile | None) -> dict[str, Any]:
+        where = self.release.where(entry, METADATA_FILE)
+        member = f"{entry.location}/{METADATA_FILE}" if entry.location else METADATA_FILE
+        try:
+            if archive is None:
+                data = (self.path / member).read_bytes()
+            else:
+                data = archive.read(member)
+        except KeyError:
+            # Member stored under a non-normalised name: let the release read it.
+            return self.release.read(entry).metadata
+        except (OSError, zipfile.BadZipFile, EOFError) as error:
+            raise FlatLandsDataError(where, f"cannot read the file ({error})") from error
+        return decode_metadata(data, where)
+
+    def _split(self, entry: ReleaseEntry, metadata: Mapping[str, Any]) -> str | None:
+        """The split :meth:`Release.read` gives (same order of precedence and errors)."""
+        original = (metadata.get("provenance") or {}).get("original_split")
+        from_metadata = canonical_split(original)
+        if original is not None and from_metadata is None:
+            raise FlatLandsDataError(
+                self.release.where(entry, METADATA_FILE),
+                f"provenance.original_split {original!r} is not train, val, validation or test",
+            )
+        if self.release.split_from == "provenance":
+            return from_metadata or entry.folder_split
+        return entry.folder_split or from_metadata
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def __getitem__(self, index: int | slice) -> Observation | list[Observation]:
+        """Read and check observation ``index`` (negative counts from the end); a slice
+        gives a list.
+
+        Raises:
+            IndexError: out of range.
+            FlatLandsDataError: a bad file or broken invariant (``where`` names it).
+        """
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        return self.release.read(self._chosen[index])
+
+    def __iter__(self) -> Iterator[Observation]:
+        """The observations in order; with ``skip_invalid`` bad ones are skipped and their
+        errors appended to :attr:`errors`."""
+        return self.release.iter_observations(skip_invalid=self.skip_invalid,
+                                              errors=self.errors, entries=self._chosen)
+
+    def close(self) -> None:
+        """Close the archive handle, if any."""
+        self.release.close()
+
+    def __enter__(self) -> ReleaseObservations:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"ReleaseObservations({str(self.path)!r}, split={self.split!r}, n={len(self)})"
+
+
+Observations = PackedStore | ReleaseObservations
+"""What :func:`open_observations` returns."""
+
+
+def open_observations(
+    path: str | os.PathLike[str],
+    *,
+    split: str | None = None,
+    ood_sources: Iterable[str] | None = None,
+    skip_invalid: bool = False,
+    progress: bool = False,
+) -> Observations:
+    """Open a packed store or a release as a sequence of observations.
+
+    A folder holding ``manifest.json`` is a store; any other folder, or a zip archive, is
+    a release. Both results give ``len``, ``obs[i]`` (checked :class:`Observation` with
+    ``split``, ``source``, ``ood`` and ``metadata``), iteration, ``.entries`` and
+    ``.errors``.
+
+    Args:
+        path: store folder, release folder or release ``.zip``.
+        split: ``train``, ``val``/``validation``, ``test``, ``unsplit`` (no split) or None
+            for all.
+        ood_sources: source names declared out-of-distribution; None means the default
+            (:data:`~flatlands.io.release.DEFAULT_OOD_SOURCES`) for a release and the
+            sources chosen at pack time for a store.
+        skip_invalid: releases only (see :class:`ReleaseObservations`); a store has no
+            invalid observations.
+        progress: releases only: a progress bar while listing.
+
+    Raises:
+        FlatLandsDataError: naming ``path`` when it is missing or neither a store nor a
+            release, or as :class:`PackedStore` / :class:`ReleaseObservations` raise.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FlatLandsDataError(str(path), "no such store, release folder or zip archive")
+    if is_store(path) or (path / MANIFEST_NAME).is_file():
+        return PackedStore(path, split=split, ood_sources=ood_sources)  # explains a bad store
+    if path.is_dir() or zipfile.is_zipfile(path):
+        return ReleaseObservations(
+            path, split=split, skip_invalid=skip_invalid, progress=progress,
+            ood_sources=DEFAULT_OOD_SOURCES if ood_sources is None else ood_sources,
+        )
+    raise FlatLandsDataError(
+        str(path), "neither a FlatLands store (no manifest.json) nor a release folder or "
+                   "zip archive"
+    )

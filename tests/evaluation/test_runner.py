@@ -1,0 +1,144 @@
+"""The evaluator's contract: predictions on disk, resumption, determinism, comparison."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flatlands.cli import main
+from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.runner import evaluate
+from flatlands.evaluation.sources import PredictionSamples, method_source
+from flatlands.predictions import write_prediction
+
+from .layouts import LAYOUTS, make_observation
+
+TEST_IDS = sorted(layout[0] for layout in LAYOUTS if layout[1] == "test")
+
+
+def _rows(out: Path) -> list[dict[str, str]]:
+    with (out / "per_observation.csv").open() as stream:
+        return list(csv.DictReader(stream))
+
+
+def _run(*args: str) -> int:
+    return main([*args, "--quiet"])
+
+
+def test_predict_then_score_equals_direct_evaluation(release, tmp_path):
+    pred, direct, scored = tmp_path / "pred", tmp_path / "direct", tmp_path / "scored"
+    common = ["--data", str(release), "--samples", "3", "--seed", "7"]
+    assert _run("predict", *common, "--method", "uniform_random", "--out", str(pred)) == 0
+    files = sorted(p.stem for p in pred.glob("*.npz"))
+    assert files == TEST_IDS
+    with np.load(pred / "a1.npz") as archive:
+        assert archive["samples"].dtype == np.bool_
+        assert archive["samples"].shape == (3, 256, 256)
+    assert _run("evaluate", *common, "--method", "uniform_random", "--out", str(direct)) == 0
+    assert _run("evaluate", "--data", str(release), "--predictions", str(pred),
+                "--out", str(scored)) == 0
+    assert _rows(direct) == _rows(scored)
+
+
+def test_bad_predictions_are_rejected_naming_the_observation(release, tmp_path, capsys):
+    pred = tmp_path / "pred"
+    for layout in LAYOUTS:
+        obs = make_observation(layout)
+        write_prediction(pred, obs.obs_id, (obs.observed_floor | obs.unobserved)[None])
+    broken = make_observation(LAYOUTS[1])
+    samples = (broken.observed_floor | broken.unobserved)[None].copy()
+    samples[0, ~broken.unobserved] = ~samples[0, ~broken.unobserved]  # flip observed cells
+    write_prediction(pred, broken.obs_id, samples)
+    assert _run("evaluate", "--data", str(release), "--predictions", str(pred),
+                "--out", str(tmp_path / "out")) == 2
+    message = capsys.readouterr().err
+    assert "a2" in message and "observed evidence" in message
+
+    np.savez(pred / "a2.npz", samples=np.zeros((2, 128, 128), dtype=bool))
+    assert _run("evaluate", "--data", str(release), "--predictions", str(pred),
+                "--out", str(tmp_path / "out2")) == 2
+    assert "a2" in capsys.readouterr().err
+
+    (pred / "a2.npz").unlink()
+    assert _run("evaluate", "--data", str(release), "--predictions", str(pred),
+                "--out", str(tmp_path / "out3")) == 2
+    assert "missing prediction file" in capsys.readouterr().err
+
+
+def test_rerun_resumes_finished_batches_and_gives_identical_results(release, tmp_path):
+    out = tmp_path / "run"
+    source = method_source("uniform_random", None, samples=2, seed=3)
+    first = evaluate(release, source, out, batch_size=2, progress=False)
+    first_rows = _rows(out)
+    parts = sorted((out / "parts").glob("part_*.json"))
+    assert len(parts) == 3  # 6 test observations in batches of 2
+
+    calls = []
+    original = source.method.predict
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return original(*args, **kwargs)
+
+    source.method.predict = counting
+    parts[1].unlink()  # as if the run had been killed before this batch finished
+    second = evaluate(release, source, out, batch_size=2, progress=False)
+    assert len(calls) == 1  # only the missing batch was recomputed
+    assert _rows(out) == first_rows
+    assert second["fidelity"] == first["fidelity"]
+
+
+def test_results_do_not_depend_on_batch_size(release, tmp_path):
+    source = method_source("uniform_random", None, samples=2, seed=11)
+    evaluate(release, source, tmp_path / "b1", batch_size=1, progress=False)
+    evaluate(release, source, tmp_path / "b5", batch_size=5, progress=False)
+    assert _rows(tmp_path / "b1") == _rows(tmp_path / "b5")
+    other = method_source("uniform_random", None, samples=2, seed=12)
+    evaluate(release, other, tmp_path / "s12", batch_size=5, progress=False)
+    assert _rows(tmp_path / "s12") != _rows(tmp_path / "b5")
+
+
+def test_rerun_with_other_settings_is_refused(release, tmp_path):
+    out = tmp_path / "run"
+    evaluate(release, method_source("all_floor", None, 1, 0), out, progress=False)
+    with pytest.raises(FlatLandsDataError, match="other settings"):
+        evaluate(release, method_source("all_obstacle", None, 1, 0), out, progress=False)
+    summary = evaluate(release, method_source("all_obstacle", None, 1, 0), out,
+                       overwrite=True, progress=False)
+    assert summary["method"] == "all_obstacle"
+
+
+def test_limit_split_and_compare(release, tmp_path, capsys):
+    floor, noise = tmp_path / "floor", tmp_path / "noise"
+    assert _run("evaluate", "--data", str(release), "--method", "all_floor", "--limit", "4",
+                "--out", str(floor)) == 0
+    assert len(_rows(floor)) == 4
+    assert _run("evaluate", "--data", str(release), "--method", "uniform_random", "-K", "4",
+                "--split", "all", "--out", str(noise)) == 0
+    assert {row["split"] for row in _rows(noise)} == {"test", "train"}
+    capsys.readouterr()
+    assert main(["evaluate", "--compare", str(floor), str(noise), "--out",
+                 str(tmp_path / "cmp")]) == 0
+    text = (tmp_path / "cmp" / "tables.md").read_text()
+    assert text.strip() == capsys.readouterr().out.strip()
+    fidelity = [line for line in text.splitlines() if line.startswith("| all_floor | 1 |")]
+    assert fidelity, "all_floor row missing"
+    combined = json.loads((tmp_path / "cmp" / "summary.json").read_text())
+    assert [s["method"] for s in combined] == ["all_floor", "uniform_random"]
+    # K-sensitivity of the K = 4 method is non-decreasing in k.
+    curve = [mean for mean, _ in combined[1]["k_sensitivity"]["ID"]]
+    assert curve == sorted(curve) and len(curve) == 4
+
+
+def test_prediction_source_checks_k_consistency(release, tmp_path):
+    pred = tmp_path / "pred"
+    for index, layout in enumerate(LAYOUTS):
+        obs = make_observation(layout)
+        k = 2 if index == 0 else 3
+        write_prediction(pred, obs.obs_id, np.repeat(obs.observed_floor[None], k, axis=0))
+    with pytest.raises(FlatLandsDataError, match=r"samples, expected K = [23] like the others"):
+        evaluate(release, PredictionSamples(pred), tmp_path / "out", progress=False)
