@@ -1,7 +1,6 @@
 """Tests for the ``flatlands`` console command and its ``methods`` subcommand."""
 
 import argparse
-import importlib.util
 
 import pytest
 
@@ -9,15 +8,6 @@ from flatlands import cli
 from flatlands.commands import methods as methods_command
 
 NAIVE_NAMES = ["all_obstacle", "all_floor", "nn_propagation", "uniform_random"]
-
-
-@pytest.fixture
-def all_subcommands():
-    # build_parser() imports every command module; skip while some are still unwritten
-    for name in cli.SUBCOMMANDS:
-        module = f"flatlands.commands.{name}"
-        if importlib.util.find_spec(module) is None:
-            pytest.importorskip(module)
 
 
 def _method_lines(output):
@@ -36,14 +26,14 @@ def test_methods_command_lists_naive_methods(capsys):
     assert kinds["nn_propagation"] == "deterministic"
 
 
-def test_main_methods_prints_naive_names(all_subcommands, capsys):
+def test_main_methods_prints_naive_names(capsys):
     assert cli.main(["methods"]) == 0
     names = [line.split()[0] for line in _method_lines(capsys.readouterr().out)]
     for name in NAIVE_NAMES:
         assert name in names
 
 
-def test_main_help_lists_subcommands(all_subcommands, capsys):
+def test_main_help_lists_subcommands(capsys):
     with pytest.raises(SystemExit) as info:
         cli.main(["--help"])
     assert info.value.code == 0
@@ -52,7 +42,15 @@ def test_main_help_lists_subcommands(all_subcommands, capsys):
         assert name in output
 
 
-def test_main_without_command_is_a_usage_error(all_subcommands):
+def test_main_without_command_is_a_usage_error():
     with pytest.raises(SystemExit) as info:
         cli.main([])
     assert info.value.code == 2
+
+
+@pytest.mark.parametrize("name", cli.SUBCOMMANDS)
+def test_every_subcommand_has_help(name, capsys):
+    with pytest.raises(SystemExit) as info:
+        cli.main([name, "--help"])
+    assert info.value.code == 0
+    assert f"usage: flatlands {name}" in capsys.readouterr().out

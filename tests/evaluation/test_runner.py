@@ -8,11 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from flatlands.cli import main
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.runner import evaluate
 from flatlands.evaluation.sources import PredictionSamples, method_source
+from flatlands.io.release import write_release
 from flatlands.predictions import write_prediction
 
 from .layouts import LAYOUTS, make_observation
@@ -142,3 +144,23 @@ def test_prediction_source_checks_k_consistency(release, tmp_path):
         write_prediction(pred, obs.obs_id, np.repeat(obs.observed_floor[None], k, axis=0))
     with pytest.raises(FlatLandsDataError, match=r"samples, expected K = [23] like the others"):
         evaluate(release, PredictionSamples(pred), tmp_path / "out", progress=False)
+
+
+def test_invalid_observation_stops_or_is_skipped(tmp_path, capsys):
+    root = tmp_path / "release"
+    write_release([make_observation(layout) for layout in LAYOUTS], root)
+    broken = next(root.rglob("obs_a3")) / "unobserved.png"
+    pixels = np.array(Image.open(broken))
+    pixels[0, 0] = 128  # a non-binary value
+    Image.fromarray(pixels).save(broken)
+    assert _run("evaluate", "--data", str(root), "--method", "all_floor",
+                "--out", str(tmp_path / "stop")) == 2
+    message = capsys.readouterr().err
+    assert str(broken) in message
+    assert _run("evaluate", "--data", str(root), "--method", "all_floor", "--skip-invalid",
+                "--out", str(tmp_path / "skip")) == 0
+    assert "1 invalid observations skipped" in capsys.readouterr().out
+    assert sorted(row["obs_id"] for row in _rows(tmp_path / "skip")) == [
+        obs_id for obs_id in TEST_IDS if obs_id != "a3"]
+    summary = json.loads((tmp_path / "skip" / "summary.json").read_text())
+    assert summary["skipped_invalid"] == 1 and summary["n"] == len(TEST_IDS) - 1
