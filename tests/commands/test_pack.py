@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+import zipfile
 
 import numpy as np
 import pytest
@@ -118,3 +119,16 @@ def test_pack_refuses_a_folder_that_is_not_a_store(release, tmp_path, capsys):
     assert cli.main(["pack", str(release), str(busy), "--quiet"]) == 2
     assert "not empty" in capsys.readouterr().err
     assert [p.name for p in busy.iterdir()] == ["keep.txt"]
+
+
+def test_pack_reads_the_zip_archive(release, tmp_path, capsys):
+    archive = tmp_path / "release.zip"
+    with zipfile.ZipFile(archive, "w") as bundle:
+        for path in sorted(release.rglob("*")):
+            if path.is_file():
+                bundle.write(path, f"FlatLands/{path.relative_to(release).as_posix()}")
+    out = tmp_path / "store"
+    assert cli.main(["pack", str(archive), str(out), "--quiet"]) == 0
+    assert "packed 5 observations" in capsys.readouterr().out
+    from_zip = [(e.obs_id, e.split, e.source) for e in PackedStore(out).entries]
+    assert from_zip == [(o.obs_id, o.split, o.source) for o in Release(release)]

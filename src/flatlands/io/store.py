@@ -15,11 +15,12 @@ Layout of a data file (little-endian)::
 
     header     64 bytes (see ``_HEADER``): magic, version, map count, map height/width,
                observation count, section offsets, CRC32 of the arrays and of the table
-    records    one blob per observation: raw DEFLATE (zlib level 9, no zlib wrapper) of
-               ``np.packbits`` of the stacked maps (C order) followed by the UTF-8
-               ``metadata.json`` dict. Layout 1 (whenever F_obs = F* & V & ~U, true for
-               every observation made as SPEC §2 says) packs F*, V, U and rebuilds F_obs;
-               layout 0 packs all four maps in ``MAP_NAMES`` order.
+    records    one blob per observation: raw DEFLATE (zlib level 3, no zlib wrapper) of
+               ``np.packbits`` of the stacked maps (C order, ``n * H * W / 8`` bytes)
+               followed by the UTF-8 ``metadata.json`` dict. Layout 1 (whenever
+               F_obs = F* & V & ~U, true for every observation made as SPEC §2 says)
+               stores F*, V, U and rebuilds F_obs; layout 0 stores all four maps in
+               ``MAP_NAMES`` order.
     arrays     at ``index_offset`` (8-byte aligned), each of length ``count`` unless noted:
                offsets int64 (count + 1; record i is bytes ``[offsets[i], offsets[i+1])``),
                position int64 (rank in the packed input, to restore the release order),
@@ -31,11 +32,13 @@ Layout of a data file (little-endian)::
 Why these choices (measured on room-like 256 x 256 maps, see ``benchmarks/bench_store.py``):
 raw DEFLATE inflates a record about a third faster than a zlib-wrapped stream (no Adler-32
 pass over the output; a CRC32 of the ~1 kB compressed record replaces it) and about 2.5x
-faster than LZMA, whose records are only ~15 % smaller; inflating is bound by the output
-size, hence layout 1 (a quarter less output). Records are about a quarter of the four PNGs
-+ metadata.json. The metadata dict travels inside the record rather than in the table so
-that opening a 270k-observation store parses only ids, sources and a few arrays, and a
-read still touches one blob.
+faster than LZMA, whose records are only ~15 % smaller. Inflating is bound by the size of
+its output, hence layout 1 (a quarter less; cropping the maps to their bounding box was
+tried and cost more to scatter back than it saved inflating), and by the kind of matches:
+level 3 (deflate_fast) inflates ~25 % faster than the lazy-matching levels 6 and 9 for
+records ~1.7x larger, still well under the PNGs. The metadata dict travels inside the
+record rather than in the table so that opening a 270k-observation store parses only ids,
+sources and a few arrays, and a read still touches one blob.
 
 Every read verifies the record's CRC32, that it decodes to the expected number of map
 bytes, and the SPEC §2 invariants (bitwise on the packed maps; :func:`check_invariants`
@@ -146,34 +149,35 @@ def _json_default(value: Any) -> Any:
 
 
 _LAYOUT_FULL = 0
-"""Record maps: packbits of F*, V, F_obs, U (:data:`MAP_NAMES` order)."""
+"""Record maps: F*, V, F_obs, U (:data:`MAP_NAMES` order)."""
 
 _LAYOUT_DERIVED = 1
-"""Record maps: packbits of F*, V, U; F_obs = F* & V & ~U (= F* & O, SPEC §2) is rebuilt
-on read, so a quarter less to inflate. Used whenever that identity holds (it does for
-every observation made as SPEC §2 says)."""
+"""Record maps: F*, V, U; F_obs = F* & V & ~U (= F* & O, SPEC §2) is rebuilt on read, so a
+quarter less to inflate. Used whenever that identity holds (it does for every observation
+made as SPEC §2 says)."""
 
 _LAYOUT_ORDER: dict[int, tuple[int, int, int, int]] = {
     _LAYOUT_FULL: (0, 1, 2, 3), _LAYOUT_DERIVED: (0, 1, 3, 2),
 }
 """Per layout, the slot of F*, V, F_obs, U among the decoded maps."""
 
+_STORED_MAPS: dict[int, int] = {_LAYOUT_FULL: 4, _LAYOUT_DERIVED: 3}
+
 
 def _map_words(packed: np.ndarray, cells: int) -> np.ndarray | None:
-    """The packed maps ``(n * cells / 8,)`` uint8 as ``(n, words)`` uint64 (uint8 when
-    ``cells`` is not a multiple of 64); None when maps do not start on byte boundaries."""
+    """Packed maps ``(4 * cells / 8,)`` uint8 as ``(4, words)``: uint64 words when ``cells``
+    is a multiple of 64, else bytes; None when maps do not start on byte boundaries."""
     if cells % 64 == 0:
-        return packed.view(np.uint64).reshape(-1, cells // 64)
+        return packed.view(np.uint64).reshape(4, -1)
     if cells % 8 == 0:
-        return packed.reshape(-1, cells // 8)
+        return packed.reshape(4, -1)
     return None
 
 
 def _encode_record(obs: Observation) -> tuple[bytes, int]:
     """One record and its layout: raw DEFLATE of the packed maps + UTF-8 metadata JSON."""
-    cells = obs.floor.size
     derived = obs.floor & obs.valid & ~obs.unobserved
-    if cells % 8 == 0 and np.array_equal(obs.observed_floor, derived):
+    if obs.floor.size % 8 == 0 and np.array_equal(obs.observed_floor, derived):
         layout, maps = _LAYOUT_DERIVED, np.stack([obs.floor, obs.valid, obs.unobserved])
     else:
         layout, maps = _LAYOUT_FULL, obs.stacked()
@@ -188,32 +192,38 @@ def _encode_record(obs: Observation) -> tuple[bytes, int]:
     return record + compressor.compress(meta) + compressor.flush(), layout
 
 
-def _decode_maps(payload: bytes, layout: int, cells: int) -> tuple[np.ndarray, bool | None]:
-    """The 4 packed maps ``(4 * cells / 8,)`` uint8 (slots as :data:`_LAYOUT_ORDER`) from a
-    record's payload, and whether the SPEC §2 invariants hold (None: not checkable packed;
-    check the unpacked maps).
+def _decode_maps(payload: bytes, layout: int, cells: int) -> tuple[np.ndarray, bool | None, int]:
+    """The 4 packed maps ``(ceil(4 * cells / 8),)`` uint8 (slots as :data:`_LAYOUT_ORDER`)
+    from a record's payload, whether the SPEC §2 invariants hold (None: not checkable on
+    the packed maps, check the unpacked ones), and the payload bytes they used.
 
     The check is :func:`check_invariants` done bitwise on 64-bit words (~5x faster than on
     bool maps): F_obs <= F* & V, U <= V, F_obs & U = 0, and U & V (= U once U <= V) not
     empty. With the derived layout the first and third hold by construction.
+
+    Raises:
+        ValueError: the payload is too short for the maps.
     """
+    used = (_STORED_MAPS[layout] * cells + 7) // 8
+    if len(payload) < used:
+        raise ValueError(f"{len(payload)} bytes, the maps need {used}")
     # np.count_nonzero rather than .any(): half the call overhead on these short arrays
     if layout == _LAYOUT_DERIVED:
         packed = np.empty(cells // 2, np.uint8)
-        packed[:3 * cells // 8] = np.frombuffer(payload, np.uint8, 3 * cells // 8)
+        packed[:used] = np.frombuffer(payload, np.uint8, used)
         floor, valid, unobserved, observed_floor = _map_words(packed, cells)
         np.bitwise_and(floor, valid, out=observed_floor)
         observed_floor &= ~unobserved
         holds = not np.count_nonzero(unobserved & ~valid) and np.count_nonzero(unobserved) > 0
-        return packed, holds
-    packed = np.frombuffer(payload, np.uint8, (4 * cells + 7) // 8)
+        return packed, holds, used
+    packed = np.frombuffer(payload, np.uint8, used)
     words = _map_words(packed, cells)
     if words is None:
-        return packed, None
+        return packed, None, used
     floor, valid, observed_floor, unobserved = words
     bad = observed_floor & ~(floor & valid)
     bad |= unobserved & (observed_floor | ~valid)
-    return packed, not np.count_nonzero(bad) and np.count_nonzero(unobserved) > 0
+    return packed, not np.count_nonzero(bad) and np.count_nonzero(unobserved) > 0, used
 
 
 # --------------------------------------------------------------------------- writing
@@ -516,6 +526,8 @@ class _SplitFile:
         n = self.count
         sizes = [("<i8", n + 1), ("<i8", n), ("<f8", n), ("<f8", n), ("<u4", n), ("<u2", n),
                  ("u1", n), ("u1", n)]
+        if len(arrays) != sum(np.dtype(dtype).itemsize * length for dtype, length in sizes):
+            self._fail(f"index section of {len(arrays)} bytes does not hold {n} observations")
         columns, start = [], 0
         for dtype, length in sizes:
             column = np.frombuffer(arrays, dtype, count=length, offset=start)
@@ -530,7 +542,7 @@ class _SplitFile:
         self.obs_ids: list[str] = content["obs_ids"]
         self.sources: list[str] = content["sources"]
         self.height, self.width = shape
-        self.cells = self.height * self.width
+        self.bufsize = (4 * self.height * self.width + 7) // 8 + 4096  # maps + metadata
         self._map: mmap.mmap | None = None
 
     def _unpack_header(self) -> tuple[Any, ...]:
@@ -565,18 +577,14 @@ class _SplitFile:
             raise FlatLandsDataError(self.location(local),
                                      "record checksum mismatch (corrupt blob)")
         layout = self.layouts[local]
-        map_bytes = (3 * self.cells // 8 if layout == _LAYOUT_DERIVED
-                     else (4 * self.cells + 7) // 8)
         try:
-            payload = zlib.decompress(record, -15, map_bytes + 2048)
-        except zlib.error as error:
+            payload = zlib.decompress(record, -15, self.bufsize)
+            packed, valid, used = _decode_maps(payload, layout, self.height * self.width)
+        except (zlib.error, ValueError, KeyError) as error:
             raise FlatLandsDataError(self.location(local),
-                                     f"record does not decompress: {error}") from None
-        if layout not in (_LAYOUT_FULL, _LAYOUT_DERIVED) or len(payload) < map_bytes:
-            raise FlatLandsDataError(self.location(local),
-                                     f"record of layout {layout} holds {len(payload)} bytes")
-        packed, valid = _decode_maps(payload, layout, self.cells)
-        unpacked = np.unpackbits(packed, count=4 * self.cells).view(bool)
+                                     f"record of layout {layout} does not decode: {error}"
+                                     ) from None
+        unpacked = np.unpackbits(packed, count=4 * self.height * self.width).view(bool)
         unpacked = unpacked.reshape(4, self.height, self.width)
         maps = [unpacked[slot] for slot in _LAYOUT_ORDER[layout]]
         if not valid:
@@ -584,7 +592,7 @@ class _SplitFile:
             if valid is not None:
                 raise InvariantError(self.location(local), "packed-map invariant check failed")
         try:
-            metadata = json.loads(payload[map_bytes:].decode("utf-8"))
+            metadata = json.loads(payload[used:].decode("utf-8"))
         except ValueError as error:  # UnicodeDecodeError is one
             raise FlatLandsDataError(self.location(local),
                                      f"record metadata is not JSON: {error}") from None
@@ -696,10 +704,11 @@ class PackedStore(Sequence[Observation]):
     def entries(self) -> list[ObservationEntry]:
         """One :class:`ObservationEntry` per observation, in store order."""
         if self._entries is None:
+            prefixes = [f"{split_file.path}!/" for split_file in self._files]
+            ids = [split_file.obs_ids for split_file in self._files]
+            splits = [split_file.split for split_file in self._files]
             self._entries = [
-                ObservationEntry(obs_id=self._files[i].obs_ids[j],
-                                 location=self._files[i].location(j),
-                                 split=self._files[i].split, source=source, ood=ood)
+                ObservationEntry(ids[i][j], prefixes[i] + ids[i][j], splits[i], source, ood)
                 for i, j, source, ood in zip(self._file_of, self._local, self._sources,
                                              self._ood, strict=True)
             ]
