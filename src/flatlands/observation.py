@@ -13,6 +13,7 @@ Models see only ``(observed_floor, unobserved)``; they are scored on
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -81,7 +82,7 @@ class Observation:
     valid: np.ndarray
     observed_floor: np.ndarray
     unobserved: np.ndarray
-    metadata: dict[str, Any] = field(default_factory=dict)
+    metadata: Mapping[str, Any] = field(default_factory=dict)
     split: str | None = None
     source: str = "unknown"
     ood: bool = False

@@ -401,3 +401,15 @@ def test_open_release_skip_invalid_metadata(release_store_zip):
     assert "c2" not in [e.obs_id for e in opened.entries] and len(opened) == 5
     assert [error.where for error in opened.errors] == [str(broken_json)]
     assert len(open_observations(release, split="test", skip_invalid=True).errors) == 0
+
+
+def test_lazy_metadata_parses_on_access_and_names_the_record():
+    from flatlands.io.store import LazyMetadata
+
+    metadata = LazyMetadata(b'{"scene": {"dataset": "ScanNet"}}', "s.flst!/a")
+    assert metadata == {"scene": {"dataset": "ScanNet"}}
+    assert dict(metadata) == {"scene": {"dataset": "ScanNet"}}
+    for data, rule in ((b"{broken", "not JSON"), (b"[1, 2]", "not a JSON object")):
+        with pytest.raises(FlatLandsDataError, match=rule) as info:
+            len(LazyMetadata(data, "s.flst!/b"))
+        assert info.value.where == "s.flst!/b"

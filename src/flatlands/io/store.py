@@ -57,7 +57,7 @@ import struct
 import tempfile
 import uuid
 import zlib
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
@@ -136,6 +136,8 @@ class ObservationEntry:
 
 
 def _json_default(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return dict(value)
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):
@@ -143,6 +145,47 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, os.PathLike):
         return os.fspath(value)
     raise TypeError(f"{type(value).__name__} is not JSON-serialisable")
+
+
+class LazyMetadata(Mapping[str, Any]):
+    """An observation's metadata, parsed from its record's JSON on first access.
+
+    Parsing is a fifth of a store read and the evaluator never looks at metadata, so it
+    is deferred; the record's CRC was already checked. Compares equal to the dict it holds.
+
+    Raises (on first access):
+        FlatLandsDataError: naming the record when the JSON is broken or not an object.
+    """
+
+    __slots__ = ("_data", "_value", "_where")
+
+    def __init__(self, data: bytes, where: str) -> None:
+        self._data, self._where = data, where
+        self._value: dict[str, Any] | None = None
+
+    def _parsed(self) -> dict[str, Any]:
+        if self._value is None:
+            try:
+                value = json.loads(self._data.decode("utf-8"))
+            except ValueError as error:  # UnicodeDecodeError is one
+                raise FlatLandsDataError(self._where,
+                                         f"record metadata is not JSON: {error}") from None
+            if not isinstance(value, dict):
+                raise FlatLandsDataError(self._where, "record metadata is not a JSON object")
+            self._value = value
+        return self._value
+
+    def __getitem__(self, key: str) -> Any:
+        return self._parsed()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._parsed())
+
+    def __len__(self) -> int:
+        return len(self._parsed())
+
+    def __repr__(self) -> str:
+        return repr(self._parsed())
 
 
 # --------------------------------------------------------------------------- encoding
@@ -591,13 +634,7 @@ class _SplitFile:
             check_invariants(*maps, name=self.location(local))  # raises, naming the rule
             if valid is not None:
                 raise InvariantError(self.location(local), "packed-map invariant check failed")
-        try:
-            metadata = json.loads(payload[used:].decode("utf-8"))
-        except ValueError as error:  # UnicodeDecodeError is one
-            raise FlatLandsDataError(self.location(local),
-                                     f"record metadata is not JSON: {error}") from None
-        if not isinstance(metadata, dict):
-            raise FlatLandsDataError(self.location(local), "record metadata is not a JSON object")
+        metadata = LazyMetadata(payload[used:], self.location(local))
         return Observation(
             obs_id=self.obs_ids[local], floor=maps[0], valid=maps[1], observed_floor=maps[2],
             unobserved=maps[3], metadata=metadata, split=self.split, source=source, ood=ood,
