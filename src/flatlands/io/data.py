@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 import zipfile
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -134,7 +134,7 @@ class ReleaseObservations:
         source = metadata_source(metadata) or entry.folder_source or "unknown"
         return ObservationEntry(
             obs_id=entry.obs_id, location=self.release.where(entry),
-            split=self._split(entry, metadata), source=source,
+            split=self.release.split_of(entry, metadata), source=source,
             ood=source in self.release.ood_sources,
         )
 
@@ -152,19 +152,6 @@ class ReleaseObservations:
         except (OSError, zipfile.BadZipFile, EOFError) as error:
             raise FlatLandsDataError(where, f"cannot read the file ({error})") from error
         return decode_metadata(data, where)
-
-    def _split(self, entry: ReleaseEntry, metadata: Mapping[str, Any]) -> str | None:
-        """The split :meth:`Release.read` gives (same order of precedence and errors)."""
-        original = (metadata.get("provenance") or {}).get("original_split")
-        from_metadata = canonical_split(original)
-        if original is not None and from_metadata is None:
-            raise FlatLandsDataError(
-                self.release.where(entry, METADATA_FILE),
-                f"provenance.original_split {original!r} is not train, val, validation or test",
-            )
-        if self.release.split_from == "provenance":
-            return from_metadata or entry.folder_split
-        return entry.folder_split or from_metadata
 
     def __len__(self) -> int:
         return len(self.entries)

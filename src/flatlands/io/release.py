@@ -616,11 +616,12 @@ class Release:
         check_invariants(**maps, name=self.where(entry))
         source = metadata_source(metadata) or entry.folder_source or "unknown"
         return Observation(
-            obs_id=entry.obs_id, metadata=metadata, split=self._split(entry, metadata),
+            obs_id=entry.obs_id, metadata=metadata, split=self.split_of(entry, metadata),
             source=source, ood=source in self.ood_sources, **maps,
         )
 
-    def _split(self, entry: ReleaseEntry, metadata: Mapping[str, Any]) -> str | None:
+    def split_of(self, entry: ReleaseEntry, metadata: Mapping[str, Any]) -> str | None:
+        """The split of ``entry`` given its metadata (folder or provenance, per ``split_from``)."""
         if self.split_from == "folder" and entry.folder_split is not None:
             return entry.folder_split
         original = (metadata.get("provenance") or {}).get("original_split")
