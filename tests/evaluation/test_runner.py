@@ -15,6 +15,7 @@ from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.runner import evaluate
 from flatlands.evaluation.sources import PredictionSamples, method_source
 from flatlands.io.release import write_release
+from flatlands.io.store import pack_release
 from flatlands.predictions import write_prediction
 
 from .layouts import LAYOUTS, make_observation
@@ -164,3 +165,14 @@ def test_invalid_observation_stops_or_is_skipped(tmp_path, capsys):
         obs_id for obs_id in TEST_IDS if obs_id != "a3"]
     summary = json.loads((tmp_path / "skip" / "summary.json").read_text())
     assert summary["skipped_invalid"] == 1 and summary["n"] == len(TEST_IDS) - 1
+
+
+def test_packed_store_scores_like_the_release(release, tmp_path):
+    store = tmp_path / "store"
+    pack_release(release, store, progress=False)
+    source = method_source("uniform_random", None, samples=4, seed=5)
+    evaluate(release, source, tmp_path / "from_release", progress=False)
+    summary = evaluate(store, source, tmp_path / "from_store", progress=False)
+    assert _rows(tmp_path / "from_release") == _rows(tmp_path / "from_store")
+    # Bernoulli(0.5) with K = 4: E[p (1 - p)] = (1 - 1/K) / 4 = 0.1875 on every cell.
+    assert summary["stochastic"]["ID"]["var"][0] == pytest.approx(0.1875, abs=0.002)
