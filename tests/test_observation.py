@@ -41,8 +41,8 @@ def _valid_maps():
 
 
 def test_valid_observation_passes():
-    check_invariants(**_valid_maps(), name="obs_ok")
-    Observation("obs_ok", **_valid_maps()).check()
+    assert check_invariants(**_valid_maps(), name="obs_ok") is None
+    assert Observation("obs_ok", **_valid_maps()).check() is None
 
 
 def _break_observed_outside_floor(maps):

@@ -786,6 +786,17 @@ def _temporary_sibling(target: Path) -> Path:
     return target.parent / f".{target.name}.partial-{uuid.uuid4().hex[:12]}"
 
 
+def _swap_into_place(staging: Path, target: Path) -> None:
+    """Rename the finished folder ``staging`` to ``target``, retiring an existing one."""
+    if target.exists():
+        retired = _temporary_sibling(target)
+        target.rename(retired)
+        staging.rename(target)
+        shutil.rmtree(retired)
+    else:
+        staging.rename(target)
+
+
 def write_observation(
     observation: Observation,
     root: str | os.PathLike[str],
@@ -825,13 +836,7 @@ def write_observation(
         staging.mkdir()
         for file_name, data in files.items():
             (staging / file_name).write_bytes(data)
-        if target.exists():
-            retired = _temporary_sibling(target)
-            target.rename(retired)
-            staging.rename(target)
-            shutil.rmtree(retired)
-        else:
-            staging.rename(target)
+        _swap_into_place(staging, target)
     finally:
         if staging.exists():
             shutil.rmtree(staging)
@@ -880,13 +885,7 @@ def write_release(
             write_observation(observation, staging, split_folder=split_folders,
                               grid_size=grid_size)
             counts[observation.split] = counts.get(observation.split, 0) + 1
-        if target.exists():
-            retired = _temporary_sibling(target)
-            target.rename(retired)
-            staging.rename(target)
-            shutil.rmtree(retired)
-        else:
-            staging.rename(target)
+        _swap_into_place(staging, target)
     finally:
         if staging.exists():
             shutil.rmtree(staging)
