@@ -331,12 +331,22 @@ def build_metadata(
     axis_transform: str | None = None,
     crop: Mapping[str, Any] | None = None,
     extra_scene: Mapping[str, Any] | None = None,
+    source_path: str | None = None,
+    camera_cell: Sequence[int] = CAMERA_CELL,
+    hfov_deg: float = HFOV_DEG,
+    image_size: Sequence[int] = IMAGE_SIZE,
+    metres_per_cell: float = CELL_SIZE_M,
+    extra_observation: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """A complete SPEC §6 ``metadata.json`` for maps made by this toolkit.
 
     Keys the release is known to use keep its names (``scene.dataset``,
     ``scene.scene_id``, ``scene.resolution``, ``observation.camera_px`` as ``[x, y]`` =
-    ``[col, row]``, the ``provenance`` keys); the others are this toolkit's.
+    ``[col, row]``, ``observation.rotation_deg``, the ``provenance`` keys); the others are
+    this toolkit's. The camera pose is written twice: under the release's names and as
+    ``observation.camera_position_m`` (``[x, y]`` metres, world frame) and
+    ``observation.heading_deg`` (forward direction, degrees counter-clockwise from +x),
+    the keys from which a synthesised observation is regenerated.
 
     Args:
         floor, valid, observed_floor, unobserved: bool ``(256, 256)`` maps.
@@ -350,6 +360,13 @@ def build_metadata(
         scene_area_m2, floor_height_m, axis_transform: scene facts, when known.
         crop: the ``crop`` section (e.g. original and cropped size, bounds).
         extra_scene: further ``scene`` keys.
+        source_path: the file the scene came from (``scene.source_path``).
+        camera_cell: ``(row, col)`` of the camera cell on the map (``observation.camera_px``
+            is ``[col, row]``, ``observation.camera_cell`` is ``[row, col]``).
+        hfov_deg, image_size: the camera's horizontal FOV and ``(width, height)`` pixels,
+            which fix ``vfov_deg``.
+        metres_per_cell: map cell side (``scene.resolution``).
+        extra_observation: further ``observation`` keys.
 
     Returns:
         dict with sections ``observation``, ``scene``, ``provenance``, ``crop``;
@@ -357,24 +374,31 @@ def build_metadata(
     """
     stats = map_statistics(floor, valid, observed_floor, unobserved)
     ratio = stats["conditional_signal_ratio"]
-    vfov_deg = math.degrees(2.0 * math.atan(math.tan(math.radians(HFOV_DEG / 2.0))
-                                            * IMAGE_SIZE[1] / IMAGE_SIZE[0]))
+    vfov_deg = math.degrees(2.0 * math.atan(math.tan(math.radians(hfov_deg / 2.0))
+                                            * image_size[1] / image_size[0]))
     difficulty_score = float(difficulty(ratio)) if ratio > 0 else None
+    position = [float(v) for v in camera_floor_position_m]
+    row, col = (int(v) for v in camera_cell)
     return {
         "observation": {
             "rotation_deg": float(heading_deg),
-            "camera_floor_position_m": [float(v) for v in camera_floor_position_m],
-            "camera_px": [CAMERA_CELL[1], CAMERA_CELL[0]],
-            "hfov_deg": HFOV_DEG,
+            "heading_deg": float(heading_deg),
+            "camera_floor_position_m": position,
+            "camera_position_m": list(position),
+            "camera_px": [col, row],
+            "camera_cell": [row, col],
+            "hfov_deg": float(hfov_deg),
             "vfov_deg": vfov_deg,
             **stats,
+            **dict(extra_observation or {}),
         },
         "scene": {
             "dataset": canonical_source(source),
             "scene_id": str(scene_id),
+            "source_path": None if source_path is None else str(source_path),
             "area_m2": None if scene_area_m2 is None else float(scene_area_m2),
             "grid_size": int(np.shape(floor)[0]),
-            "resolution": CELL_SIZE_M,
+            "resolution": float(metres_per_cell),
             "floor_height_m": None if floor_height_m is None else float(floor_height_m),
             "axis_transform": axis_transform,
             **dict(extra_scene or {}),

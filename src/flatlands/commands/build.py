@@ -1,0 +1,79 @@
+"""``flatlands build``: turn indoor scenes into a FlatLands-format data set."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+from flatlands.build.plan import SOURCE_KINDS, parse_shard
+from flatlands.build.runner import BuildConfig, build
+from flatlands.synthesis.config import SynthesisConfig
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "build", help="build a FlatLands data set from scenes (procedural, meshes, plans, maps)",
+        description="Place virtual cameras in indoor scenes, compute what they see and write "
+        "FlatLands-format observations (release folders split by scene 80/10/10, stratified "
+        "by source), with OUT/stats.json and OUT/stats.md. Resumable: a rerun skips finished "
+        "scenes. --shard i/N makes every N-th scene, so shards can run on a cluster; the "
+        "statistics are written by whichever run finds every scene finished.",
+    )
+    parser.add_argument("--from", dest="kind", required=True, choices=SOURCE_KINDS,
+                        help="scene source")
+    parser.add_argument("path", nargs="?", default=None,
+                        help="input file or folder (searched recursively); not for procedural")
+    parser.add_argument("--out", required=True, help="output release folder")
+    parser.add_argument("--scenes", type=int, default=0, help="procedural: number of scenes")
+    parser.add_argument("--seed", type=int, default=0, help="build seed (default: 0)")
+    parser.add_argument("--workers", type=int, default=1, help="parallel processes")
+    parser.add_argument("--shard", default=None, metavar="i/N",
+                        help="make only shard i of N (0-based)")
+    parser.add_argument("--source-name", default=None,
+                        help="source data set name written to the metadata (default per kind)")
+    parser.add_argument("--ood-source", action="append", default=[], metavar="NAME",
+                        help="source sent wholly to the test split (repeatable)")
+    parser.add_argument("--axis-transform", choices=("identity", "swap_yz", "flip_z"),
+                        default=None, help="mesh / point cloud axis transform")
+    parser.add_argument("--resolution", type=float, default=None,
+                        help="scene raster resolution in metres per cell (mesh, point cloud, "
+                        "procedural)")
+    parser.add_argument("--per-scene", type=int, default=None,
+                        help="accepted observations per scene (default: 24)")
+    parser.add_argument("--max-attempts", type=int, default=None,
+                        help="camera poses tried per scene at most (default: 500)")
+    parser.add_argument("--supersampling", type=int, default=None,
+                        help="synthesis supersampling factor s (default: 4)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    options = {}
+    if args.axis_transform is not None:
+        options["axis_transform"] = args.axis_transform
+    if args.resolution is not None:
+        options["resolution_m"] = args.resolution
+    synthesis = {name: value for name, value in (
+        ("per_scene", args.per_scene), ("max_attempts", args.max_attempts),
+        ("supersampling", args.supersampling)) if value is not None}
+    config = BuildConfig(
+        kind=args.kind, path=args.path, scenes=args.scenes, seed=args.seed,
+        source=args.source_name, ood_sources=tuple(args.ood_source), source_options=options,
+        synthesis=dataclasses.replace(SynthesisConfig(), **synthesis),
+    )
+
+    def report(marker: dict) -> None:
+        if marker["error"]:
+            print(f"skipped scene {marker['key']}: {marker['error']}", file=sys.stderr)
+
+    result = build(config, args.out, workers=args.workers, shard=parse_shard(args.shard),
+                   progress=not args.quiet, on_marker=report)
+    print(f"{result['made']} scenes made, {result['failed']} failed; "
+          f"{result['finished']} of {result['planned']} finished in {args.out}")
+    if result["complete"]:
+        stats = result["stats"]
+        print(f"{stats['total_observations']} observations; statistics in "
+              f"{args.out}/stats.md")
+    return 0
