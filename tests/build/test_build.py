@@ -145,3 +145,14 @@ def test_broken_scene_is_reported_and_skipped(tmp_path, capsys):
     observations = open_observations(out)
     assert len(observations) > 0
     assert {obs.source for obs in observations} == {"Toy"}
+
+
+def test_an_option_the_source_does_not_take_fails_before_building(tmp_path, capsys):
+    maps = tmp_path / "maps"
+    maps.mkdir()
+    _rosmap(maps, "a")
+    status = main(["build", "--from", "rosmap", str(maps), "--out", str(tmp_path / "out"),
+                   "--resolution", "0.05", "--quiet"])
+    assert status == 2
+    assert "does not take the option(s) resolution_m" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

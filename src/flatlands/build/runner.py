@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib
 import json
 import shutil
 from collections.abc import Callable
@@ -83,43 +84,51 @@ def scene_seed(seed: int, scene_id: str) -> int:
     return int.from_bytes(digest, "little") >> 1
 
 
-def _source_config(cls: type, spec: SceneSpec, options: dict[str, Any], **fixed: Any) -> Any:
-    """Build a loader config, naming the option a source kind does not take."""
+_LOADERS: dict[str, tuple[str, str, str]] = {
+    "procedural": ("flatlands.scenes.procedural", "ProceduralConfig", "generate_scene"),
+    "mesh": ("flatlands.scenes.mesh", "MeshSourceConfig", "load_mesh_scene"),
+    "pointcloud": ("flatlands.scenes.pointcloud", "PointCloudSourceConfig",
+                   "load_pointcloud_scene"),
+    "zind": ("flatlands.scenes.zind", "ZindConfig", "load_zind_scenes"),
+    "rosmap": ("flatlands.scenes.rosmap", "RosMapConfig", "load_rosmap_scene"),
+}
+"""Per source kind: module, loader config class, loader function."""
+
+
+def source_config(config: BuildConfig, source: str) -> Any:
+    """The loader config of ``config.kind`` with the build's source options.
+
+    Raises:
+        FlatLandsDataError: an option the source kind does not take, or a bad value.
+    """
+    module_name, class_name, _ = _LOADERS[config.kind]
+    cls = getattr(importlib.import_module(module_name), class_name)
+    options = dict(config.source_options)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(options) - names)
     if unknown:
-        raise FlatLandsDataError(f"--from {spec.kind}",
+        raise FlatLandsDataError(f"--from {config.kind}",
                                  f"does not take the option(s) {', '.join(unknown)}")
-    return cls(**fixed, **options)
+    if "source" in names and config.kind != "procedural":
+        options["source"] = source
+    try:
+        return cls(**options)
+    except (TypeError, ValueError) as error:
+        raise FlatLandsDataError(f"--from {config.kind}", f"bad option: {error}") from None
 
 
 def load_scenes(spec: SceneSpec, config: BuildConfig) -> list[BEVScene]:
     """Load (or generate) the scenes of one spec; ZInD files give one scene per floor."""
-    options = dict(config.source_options)
+    module_name, _, loader_name = _LOADERS[spec.kind]
+    loader = getattr(importlib.import_module(module_name), loader_name)
+    options = source_config(config, spec.source)
     if spec.kind == "procedural":
-        from flatlands.scenes.procedural import ProceduralConfig, generate_scene
-
-        return [generate_scene(spec.index, config.seed,
-                               _source_config(ProceduralConfig, spec, options))]
-    if spec.kind == "mesh":
-        from flatlands.scenes.mesh import MeshSourceConfig, load_mesh_scene
-
-        return [load_mesh_scene(spec.path, _source_config(
-            MeshSourceConfig, spec, options, source=spec.source))]
-    if spec.kind == "pointcloud":
-        from flatlands.scenes.pointcloud import PointCloudSourceConfig, load_pointcloud_scene
-
-        return [load_pointcloud_scene(spec.path, _source_config(
-            PointCloudSourceConfig, spec, options, source=spec.source))]
-    if spec.kind == "zind":
-        from flatlands.scenes.zind import ZindConfig, load_zind_scenes
-
-        return load_zind_scenes(spec.path, _source_config(
-            ZindConfig, spec, options, source=spec.source))
-    from flatlands.scenes.rosmap import RosMapConfig, load_rosmap_scene
-
-    return [load_rosmap_scene(spec.path, _source_config(
-        RosMapConfig, spec, options, source=spec.source))]
+        scene = loader(spec.index, config.seed, options)
+        if spec.source != scene.metadata.source:
+            scene.metadata.source = spec.source
+        return [scene]
+    scenes = loader(spec.path, options)
+    return list(scenes) if isinstance(scenes, list) else [scenes]
 
 
 def build_spec(spec: SceneSpec, split: str, config: BuildConfig, out: Path) -> dict[str, Any]:
@@ -236,6 +245,7 @@ def build(
     specs = enumerate_scenes(config.kind, config.path, scenes=config.scenes, seed=config.seed,
                              source=config.source)
     splits = assign_splits(specs, seed=config.seed, ood_sources=config.ood_sources)
+    source_config(config, specs[0].source)  # a bad option fails here, not once per scene
     out.mkdir(parents=True, exist_ok=True)
     _check_config(out, config.to_dict())
     _remove_partial_folders(out)
