@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 from PIL import Image
 
 from flatlands.build import runner
@@ -156,3 +157,43 @@ def test_an_option_the_source_does_not_take_fails_before_building(tmp_path, caps
     assert status == 2
     assert "does not take the option(s) resolution_m" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def _room_mesh() -> trimesh.Trimesh:
+    """An 8 m x 6 m room: a finely tessellated floor, 2.5 m walls and a 0.75 m table."""
+    xs, ys = np.meshgrid(np.linspace(0, 8, 41), np.linspace(0, 6, 31))
+    vertices = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    index = np.arange(xs.size).reshape(xs.shape)
+    a, b, c, d = index[:-1, :-1], index[:-1, 1:], index[1:, :-1], index[1:, 1:]
+    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3),
+                            np.stack([a, d, c], -1).reshape(-1, 3)])
+    parts = [trimesh.Trimesh(vertices, faces, process=False)]
+    for extents, centre in (((8.2, 0.1, 2.5), (4, -0.05, 1.25)), ((8.2, 0.1, 2.5), (4, 6.05, 1.25)),
+                            ((0.1, 6.2, 2.5), (-0.05, 3, 1.25)), ((0.1, 6.2, 2.5), (8.05, 3, 1.25)),
+                            ((1.6, 0.9, 0.75), (5.0, 3.0, 0.375))):
+        box = trimesh.creation.box(extents=extents)
+        box.apply_translation(centre)
+        parts.append(box)
+    return trimesh.util.concatenate(parts)
+
+
+@pytest.mark.parametrize("kind", ["mesh", "pointcloud"])
+def test_build_from_a_mesh_or_point_cloud(tmp_path, kind):
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    mesh = _room_mesh()
+    if kind == "mesh":
+        mesh.export(scans / "room.ply")
+    else:
+        points = trimesh.sample.sample_surface_even(mesh, 120_000, seed=0)[0]
+        trimesh.PointCloud(points).export(scans / "room.ply")
+    config = BuildConfig(kind=kind, path=str(scans), seed=0, source="Scans",
+                         source_options={"resolution_m": 0.05},
+                         synthesis=dataclasses.replace(SYNTHESIS, per_scene=4))
+    result = build(config, tmp_path / "out", progress=False)
+    assert result["complete"] and result["failed"] == 0
+    observations = open_observations(tmp_path / "out")
+    assert len(observations) > 0
+    for obs in observations:
+        assert obs.source == "Scans"
+        assert obs.metadata["scene"]["source_path"].endswith("room.ply")
