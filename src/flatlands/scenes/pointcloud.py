@@ -32,8 +32,7 @@ from scipy import ndimage
 from flatlands.errors import FlatLandsDataError
 from flatlands.scenes.axes import apply_axis_transform
 from flatlands.scenes.mesh import (
-    DEFAULT_FLOOR_LABELS,
-    DEFAULT_LABEL_FIELDS,
+    MeshSourceConfig,
     RasterFrame,
     check_source_config,
     describe_properties,
@@ -43,11 +42,11 @@ from flatlands.scenes.mesh import (
     percentile_floor_height,
     read_scan,
 )
-from flatlands.scenes.scene import ROBOT_CEILING_M, BEVScene, SceneMetadata
+from flatlands.scenes.scene import BEVScene, SceneMetadata
 
 
 @dataclass(frozen=True)
-class PointCloudSourceConfig:
+class PointCloudSourceConfig(MeshSourceConfig):
     """How a point cloud becomes a BEV scene (see the module doc for the steps).
 
     Attributes:
@@ -71,18 +70,7 @@ class PointCloudSourceConfig:
     """
 
     source: str = "PointCloud"
-    scene_id: str | None = None
-    axis_transform: str = "identity"
-    resolution_m: float = 0.02
-    floor_from: str = "auto"
-    floor_labels: tuple[int | str, ...] = DEFAULT_FLOOR_LABELS
-    label_names: tuple[tuple[int, str], ...] = ()
-    label_fields: tuple[str, ...] = DEFAULT_LABEL_FIELDS
-    floor_percentile: float = 15.0
-    floor_tolerance_m: float = 0.05
-    ceiling_m: float = ROBOT_CEILING_M
     closing_radius_m: float = 0.1
-    max_cells: int = 64_000_000
 
     def __post_init__(self) -> None:
         check_source_config(self)
