@@ -10,7 +10,9 @@ from collections.abc import Sequence
 from flatlands import __version__
 from flatlands.errors import FlatLandsDataError
 
-SUBCOMMANDS: tuple[str, ...] = ("methods", "validate", "pack", "build", "predict", "evaluate")
+SUBCOMMANDS: tuple[str, ...] = (
+    "methods", "validate", "pack", "build", "predict", "evaluate", "train",
+)
 """Modules of ``flatlands.commands``; each defines ``register(subparsers)``."""
 
 

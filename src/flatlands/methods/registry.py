@@ -10,7 +10,11 @@ from flatlands.methods.base import CompletionMethod
 
 _REGISTRY: dict[str, type[CompletionMethod]] = {}
 
-_BUILTIN_MODULES: tuple[str, ...] = ("flatlands.methods.naive",)
+_BUILTIN_MODULES: tuple[str, ...] = (
+    "flatlands.methods.naive",
+    "flatlands.methods.learned",
+    "flatlands.methods.lama_ensemble",
+)
 """Modules whose import registers the built-in methods."""
 
 

@@ -1,0 +1,102 @@
+"""``flatlands train``: train a learned method (resumable; DDP under ``torchrun``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from flatlands.training.config import TrainConfig
+from flatlands.training.loop import train
+
+ENSEMBLE_METHOD = "lama_ensemble"
+ENSEMBLE_MEMBER_METHOD = "lama"
+ENSEMBLE_SEEDS: tuple[int, ...] = (41, 42, 43, 44)
+"""LaMa-Ensemble: four LaMa runs with these seeds, in ``RUN/member_<seed>``."""
+
+_OVERRIDES: dict[str, str] = {
+    "steps": "steps", "batch_size": "batch_size", "resolution": "resolution", "seed": "seed",
+    "lr": "lr", "val_every": "val_every", "checkpoint_every": "checkpoint_every",
+    "workers": "num_workers", "log_every": "log_every", "val_batches": "val_batches",
+}
+
+
+def member_folder(run: str | Path, seed: int) -> Path:
+    """The run folder of the LaMa-Ensemble member with ``seed``."""
+    return Path(run) / f"member_{seed}"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "train", help="train a learned method (unet, pconv_unet, lama, lama_ensemble)",
+        description="Train a learned completion method on the train split of a release or "
+        "packed store, validating on its val split by micro-IoU. Writes RUN/last (resumable), "
+        "RUN/best and RUN/log.jsonl; rerunning the same command resumes. lama_ensemble trains "
+        f"four LaMa members (seeds {', '.join(map(str, ENSEMBLE_SEEDS))}) into RUN/member_SEED. "
+        "For several GPUs: torchrun --nproc_per_node G --no-python flatlands train ...",
+    )
+    parser.add_argument("--method", required=True, help="unet, pconv_unet, lama, lama_ensemble")
+    parser.add_argument("--data", required=True, help="release folder, zip or packed store")
+    parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
+                        help="cpu: 64 x 64, small widths, few thousand steps; paper: 256 x 256, "
+                        "batch 64, 300k steps (default: cpu)")
+    parser.add_argument("--out", required=True, help="run folder RUN")
+    parser.add_argument("--steps", type=int, default=None, help="optimisation steps")
+    parser.add_argument("--batch-size", type=int, default=None, help="global batch size")
+    parser.add_argument("--resolution", type=int, default=None,
+                        help="training resolution (a divisor of 256)")
+    parser.add_argument("--seed", type=int, default=None, help="seed (default 42)")
+    parser.add_argument("--lr", type=float, default=None, help="AdamW learning rate")
+    parser.add_argument("--val-every", type=int, default=None,
+                        help="validate every N steps (0: never)")
+    parser.add_argument("--val-batches", type=int, default=None,
+                        help="validation batches (default: preset)")
+    parser.add_argument("--log-every", type=int, default=None, help="log every N steps")
+    parser.add_argument("--checkpoint-every", type=int, default=None,
+                        help="write RUN/last every N steps")
+    parser.add_argument("--workers", type=int, default=None, help="DataLoader workers")
+    parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: auto)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run, _parser=parser)
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    return {field: getattr(args, option) for option, field in _OVERRIDES.items()
+            if getattr(args, option) is not None}
+
+
+def _is_main_process() -> bool:
+    return int(os.environ.get("RANK", "0")) == 0
+
+
+def _train_one(config: TrainConfig, args: argparse.Namespace, out: Path) -> dict[str, Any]:
+    if _is_main_process():
+        print(f"training {config.method} into {out}\n{config}", flush=True)
+    summary = train(config, args.data, out, progress=not args.quiet, device=args.device)
+    if _is_main_process():
+        print(json.dumps({key: summary[key] for key in
+                          ("steps", "start_step", "best_step", "best_val_micro_iou",
+                           "val_micro_iou", "seconds", "obs_per_s")}), flush=True)
+    return summary
+
+
+def run(args: argparse.Namespace) -> int:
+    parser: argparse.ArgumentParser = args._parser
+    overrides = _overrides(args)
+    ensemble = args.method == ENSEMBLE_METHOD
+    if ensemble and "seed" in overrides:
+        parser.error(f"{ENSEMBLE_METHOD} trains members with seeds "
+                     f"{', '.join(map(str, ENSEMBLE_SEEDS))}; drop --seed")
+    method = ENSEMBLE_MEMBER_METHOD if ensemble else args.method
+    try:
+        config = TrainConfig.preset(args.preset, method, **overrides)
+    except (KeyError, ValueError) as error:
+        parser.error(str(error).strip("'\""))
+    if not ensemble:
+        _train_one(config, args, Path(args.out))
+        return 0
+    for seed in ENSEMBLE_SEEDS:  # each member is an ordinary, resumable lama run
+        _train_one(config.replace(seed=seed), args, member_folder(args.out, seed))
+    return 0

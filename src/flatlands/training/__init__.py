@@ -1,0 +1,24 @@
+"""The training stack shared by every learned method.
+
+- :mod:`~flatlands.training.objective`: the :class:`Objective` interface and masked losses;
+- :mod:`~flatlands.training.pooling`: evidence/target pooling to the training resolution;
+- :mod:`~flatlands.training.config`: :class:`TrainConfig` with ``paper`` / ``cpu`` presets;
+- :mod:`~flatlands.training.loop`: :func:`train` (seeded, resumable, DDP-aware);
+- :mod:`~flatlands.training.checkpoint`: atomic model folders and :func:`load_model`.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+BUILTIN_OBJECTIVE_MODULES: tuple[str, ...] = (
+    "flatlands.training.objectives.masked_bce",
+    "flatlands.training.objectives.lama",
+)
+"""Modules whose import registers the built-in objectives (``unet``, ``pconv_unet``, ``lama``)."""
+
+
+def load_builtin_objectives() -> None:
+    """Import the built-in objective modules (registering their objectives)."""
+    for module in BUILTIN_OBJECTIVE_MODULES:
+        importlib.import_module(module)

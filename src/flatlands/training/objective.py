@@ -1,0 +1,189 @@
+"""The training recipe of a learned method family (the shared :class:`Objective` interface).
+
+The training loop (:mod:`flatlands.training.loop`) is shared by every learned method and
+takes its networks, optimizer groups, loss and inference rule from an objective registered
+here by method name. Batches given to :meth:`Objective.training_step` hold float32
+``(N, 1, r, r)`` maps in {0, 1} (``observed_floor``, ``unobserved``, ``floor``, ``valid``,
+``eval_mask``) at the training resolution ``r`` (see :mod:`flatlands.training.pooling`).
+
+Loss normalisation (:func:`masked_bce`, :func:`masked_l1`): the mean over an observation's
+M_eval cells, then the mean over the observations of the batch whose M_eval is not empty
+(an empty one contributes 0 and is not counted). With equal per-rank batches, DDP's
+gradient averaging then equals single-process training on the global batch.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from torch.optim import Optimizer
+
+_OBJECTIVES: dict[str, type[Objective]] = {}
+
+
+class Objective(ABC):
+    """A method family's training recipe. Subclasses are registered by method name.
+
+    Class attributes:
+        name: method name (``"unet"``, ``"pconv_unet"``, ``"lama"``).
+        config_class: the model config dataclass; presets via its ``paper()`` / ``cpu()``
+            classmethods. Its fields are the saved model config.
+    """
+
+    name: ClassVar[str]
+    config_class: ClassVar[type]
+    find_unused_parameters: ClassVar[bool] = False
+    """Passed to DDP: set it when some trainable parameters get no gradient in a step."""
+
+    def __init__(self, model_config: Any) -> None:
+        if not isinstance(model_config, self.config_class):
+            raise TypeError(
+                f"{type(self).__name__} expects a {self.config_class.__name__}, "
+                f"got {type(model_config).__name__}"
+            )
+        self.model_config = model_config
+
+    @abstractmethod
+    def build_modules(self) -> dict[str, nn.Module]:
+        """The freshly initialised networks by name; must contain ``"generator"``."""
+
+    def optimizer_modules(self) -> dict[str, list[str]]:
+        """Optimizer name -> names of the modules whose parameters it updates."""
+        return {"generator": ["generator"]}
+
+    def optimizer_options(self) -> dict[str, dict[str, Any]]:
+        """Optimizer name -> AdamW keyword overrides (``lr``, ``betas``, ``weight_decay``) of
+        the training config's values; default none (a GAN may give its own betas)."""
+        return {}
+
+    @abstractmethod
+    def training_step(
+        self,
+        modules: dict[str, nn.Module],
+        optimizers: dict[str, Optimizer],
+        batch: dict[str, Tensor],
+        step: int,
+    ) -> dict[str, float]:
+        """One optimisation step on ``batch`` (float32 ``(N, 1, r, r)`` maps).
+
+        Does ``zero_grad`` / ``backward`` / ``optimizer.step`` itself (GANs alternate D and
+        G). ``modules`` may be DDP-wrapped: call them, don't reach into attributes.
+
+        Returns:
+            logged scalars; must include ``"loss"``.
+        """
+
+    @abstractmethod
+    def predict(self, generator: nn.Module, observed_floor: Tensor, unobserved: Tensor) -> Tensor:
+        """Floor probability in [0, 1], float32 ``(N, 1, h, w)``, from float ``(N, 1, h, w)``
+        evidence in {0, 1}."""
+
+
+def register_objective(cls: type[Objective]) -> type[Objective]:
+    """Class decorator: register ``cls`` under ``cls.name``."""
+    name = getattr(cls, "name", "")
+    if not name:
+        raise ValueError(f"{cls.__name__} has no name")
+    if name in _OBJECTIVES and _OBJECTIVES[name] is not cls:
+        previous = _OBJECTIVES[name]
+        # re-importing a module (e.g. under pytest) re-creates the class: same qualified name
+        if (previous.__module__, previous.__qualname__) != (cls.__module__, cls.__qualname__):
+            raise ValueError(f"objective name {name!r} registered twice")
+    _OBJECTIVES[name] = cls
+    return cls
+
+
+def get_objective(name: str) -> type[Objective]:
+    """The objective registered under ``name`` (built-in objective modules are imported first).
+
+    Raises:
+        KeyError: unknown name (the message lists the registered ones).
+    """
+    if name not in _OBJECTIVES:
+        from flatlands.training import load_builtin_objectives
+
+        load_builtin_objectives()
+    if name not in _OBJECTIVES:
+        raise KeyError(f"unknown objective {name!r}; registered: {', '.join(_OBJECTIVES)}")
+    return _OBJECTIVES[name]
+
+
+def objective_names() -> list[str]:
+    """Names of the registered objectives (after importing the built-in ones)."""
+    from flatlands.training import load_builtin_objectives
+
+    load_builtin_objectives()
+    return list(_OBJECTIVES)
+
+
+def model_input(observed_floor: Tensor, unobserved: Tensor) -> Tensor:
+    """The network input: channels ``[F_obs, U]``.
+
+    Args:
+        observed_floor, unobserved: ``(N, 1, h, w)`` or ``(N, h, w)``, bool or float in {0, 1}.
+
+    Returns:
+        float32 ``(N, 2, h, w)``.
+    """
+    if observed_floor.shape != unobserved.shape:
+        raise ValueError(
+            f"evidence shapes differ: {tuple(observed_floor.shape)} vs {tuple(unobserved.shape)}"
+        )
+    if observed_floor.ndim == 3:
+        observed_floor, unobserved = observed_floor[:, None], unobserved[:, None]
+    if observed_floor.ndim != 4 or observed_floor.shape[1] != 1:
+        raise ValueError(f"evidence must be (N, 1, h, w) or (N, h, w), got {observed_floor.shape}")
+    return torch.cat([observed_floor.float(), unobserved.float()], dim=1)
+
+
+def _masked_mean(per_cell: Tensor, eval_mask: Tensor) -> Tensor:
+    """Mean over observations of the per-observation mean of ``per_cell`` on ``eval_mask``.
+
+    Observations with an empty mask contribute 0 and are not counted; an all-empty batch
+    gives 0 (still connected to the graph, so ``backward`` works).
+    """
+    if per_cell.shape != eval_mask.shape:
+        raise ValueError(
+            f"loss map {tuple(per_cell.shape)} and eval_mask {tuple(eval_mask.shape)} differ"
+        )
+    mask = eval_mask.to(per_cell.dtype)
+    # where() rather than multiplication: inf/NaN outside M_eval must not leak in
+    total = torch.where(mask > 0, per_cell, torch.zeros_like(per_cell)).flatten(1).sum(1)
+    cells = mask.flatten(1).sum(1)
+    counted = cells > 0
+    per_observation = total / cells.clamp(min=1)
+    return per_observation.sum() / counted.sum().clamp(min=1)
+
+
+def masked_bce(logits: Tensor, target: Tensor, eval_mask: Tensor) -> Tensor:
+    """Binary cross-entropy with logits on M_eval, normalised per observation.
+
+    Args:
+        logits: float ``(N, 1, h, w)`` (any shape with the batch first).
+        target: floor F*, float/bool in {0, 1}, same shape.
+        eval_mask: M_eval, bool/float in {0, 1}, same shape.
+
+    Returns:
+        scalar: mean over observations (with non-empty M_eval) of the mean BCE on M_eval (nats).
+    """
+    per_cell = F.binary_cross_entropy_with_logits(logits, target.to(logits.dtype), reduction="none")
+    return _masked_mean(per_cell, eval_mask)
+
+
+def masked_l1(prediction: Tensor, target: Tensor, eval_mask: Tensor) -> Tensor:
+    """Absolute error on M_eval, normalised per observation like :func:`masked_bce`.
+
+    Args:
+        prediction: float ``(N, 1, h, w)`` (e.g. a floor probability).
+        target: float/bool in {0, 1}, same shape.
+        eval_mask: M_eval, bool/float in {0, 1}, same shape.
+
+    Returns:
+        scalar: mean over observations (with non-empty M_eval) of the mean |prediction - target|.
+    """
+    per_cell = (prediction - target.to(prediction.dtype)).abs()
+    return _masked_mean(per_cell, eval_mask)

@@ -1,0 +1,183 @@
+"""LaMa's training objective as the paper adapts it to binary floor completion: ``lama``.
+
+Generator loss (weights from :class:`~flatlands.networks.lama.LamaConfig`, paper 10 / 10 / 250)::
+
+    L_G = lambda_rec * L1_Meval(sigmoid(logits), F*)        masked L1 (shared masked_l1)
+        + lambda_adv * (-mean D(fake))                       hinge generator loss
+        + lambda_fm  * mean_l MSE(D_l(fake), D_l(real))      LaMa's feature_matching_loss
+
+Discriminator loss (hinge, unweighted as in LaMa)::
+
+    L_D = mean relu(1 - D(real)) + mean relu(1 + D(fake))
+
+LaMa's VGG and ResNet perceptual losses assume 3-channel natural images and are disabled
+(weight 0), as the paper states. The paper names a hinge adversarial loss, which replaces
+big-lama's non-saturating loss with R1 penalty (no gradient penalty is added). Feature
+matching is LaMa's: the mean over the discriminator's hidden stages of the mean squared
+difference, real features as a fixed target.
+
+What the discriminator sees. LaMa feeds it the raw prediction, with ``mask_as_fake_target``
+so the known region of a fake counts as real, because its L1 supervises the known pixels.
+Here the L1 covers M_eval only and every output is clamped to the evidence before scoring,
+so the discriminator judges completions assembled the way the evaluator assembles them
+(LaMa's ``inpainted`` composite, with the supervision mask M_eval):
+
+    real = M_eval * F*      + (1 - M_eval) * F_obs
+    fake = M_eval * sigmoid + (1 - M_eval) * F_obs
+
+Outside M_eval both are the observed evidence, so every loss depends on the target F* and on
+the prediction only through M_eval cells. At 256 x 256 ``real`` is F* itself (outside M_eval
+F* = F_obs: observed cells carry the truth, invalid ones are 0 in both); at a pooled
+resolution it can differ from F*_r in blocks that are partly unobserved.
+
+One :meth:`LamaObjective.training_step` is a generator step then a discriminator step on the
+same batch; the discriminator step judges the prediction made before the generator's update
+(pix2pixHD's order).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from torch.optim import Optimizer
+
+from flatlands.networks.discriminator import NLayerDiscriminator
+from flatlands.networks.lama import LamaConfig, LamaGenerator
+from flatlands.training.objective import Objective, masked_l1, model_input, register_objective
+
+
+def hinge_generator_loss(fake_logits: Tensor) -> Tensor:
+    """``-mean D(fake)`` over batch and patches (scalar)."""
+    return -fake_logits.mean()
+
+
+def hinge_discriminator_loss(real_logits: Tensor, fake_logits: Tensor) -> Tensor:
+    """``mean relu(1 - D(real)) + mean relu(1 + D(fake))`` (scalar)."""
+    return F.relu(1.0 - real_logits).mean() + F.relu(1.0 + fake_logits).mean()
+
+
+def feature_matching_loss(fake_features: list[Tensor], real_features: list[Tensor]) -> Tensor:
+    """LaMa's feature matching: mean over stages of the mean squared feature difference.
+
+    Args:
+        fake_features, real_features: the discriminator's hidden stage outputs, pairwise of
+            one shape; the real ones are a target (detached).
+    """
+    if len(fake_features) != len(real_features) or not fake_features:
+        raise ValueError("feature lists must be non-empty and of one length")
+    return torch.stack(
+        [
+            F.mse_loss(fake, real.detach())
+            for fake, real in zip(fake_features, real_features, strict=True)
+        ]
+    ).mean()
+
+
+def composite(eval_mask: Tensor, inside: Tensor, observed_floor: Tensor) -> Tensor:
+    """``eval_mask * inside + (1 - eval_mask) * observed_floor`` (float ``(N, 1, h, w)``)."""
+    mask = eval_mask.to(inside.dtype)
+    return mask * inside + (1.0 - mask) * observed_floor.to(inside.dtype)
+
+
+@register_objective
+class LamaObjective(Objective):
+    """LaMa: FFC generator + PatchGAN discriminator, masked L1 + hinge + feature matching.
+
+    Modules: ``"generator"`` (:class:`LamaGenerator`) and ``"discriminator"``
+    (:class:`NLayerDiscriminator` on 1-channel floor maps); one optimizer each.
+    """
+
+    name: ClassVar[str] = "lama"
+    config_class: ClassVar[type] = LamaConfig
+
+    def build_modules(self) -> dict[str, nn.Module]:
+        config: LamaConfig = self.model_config
+        return {
+            "generator": LamaGenerator(config),
+            "discriminator": NLayerDiscriminator(config.discriminator_config()),
+        }
+
+    def optimizer_modules(self) -> dict[str, list[str]]:
+        return {"generator": ["generator"], "discriminator": ["discriminator"]}
+
+    def generator_losses(
+        self, generator: nn.Module, discriminator: nn.Module, batch: dict[str, Tensor]
+    ) -> dict[str, Tensor]:
+        """The generator's loss terms on ``batch`` (float32 ``(N, 1, r, r)`` maps).
+
+        Returns:
+            scalars ``"loss"`` (weighted total), ``"l1"``, ``"adv_g"``, ``"fm"`` (unweighted
+            terms), and the tensors ``"real"`` and ``"fake"`` the discriminator judged
+            (``fake`` still attached to the generator's graph).
+        """
+        config: LamaConfig = self.model_config
+        observed_floor, eval_mask = batch["observed_floor"], batch["eval_mask"]
+        logits = generator(model_input(observed_floor, batch["unobserved"]))
+        probability = torch.sigmoid(logits)
+        l1 = masked_l1(probability, batch["floor"], eval_mask)
+        real = composite(eval_mask, batch["floor"].to(probability.dtype), observed_floor)
+        fake = composite(eval_mask, probability, observed_floor)
+        fake_logits, fake_features = discriminator(fake)
+        with torch.no_grad():  # the real features are a fixed target for the generator
+            _, real_features = discriminator(real)
+        adv_g = hinge_generator_loss(fake_logits)
+        fm = feature_matching_loss(fake_features, real_features)
+        loss = (
+            config.reconstruction_weight * l1
+            + config.adversarial_weight * adv_g
+            + config.feature_matching_weight * fm
+        )
+        return {"loss": loss, "l1": l1, "adv_g": adv_g, "fm": fm, "real": real, "fake": fake}
+
+    @staticmethod
+    def discriminator_loss(discriminator: nn.Module, real: Tensor, fake: Tensor) -> Tensor:
+        """Hinge loss of ``discriminator`` on real and (detached) fake maps ``(N, 1, r, r)``."""
+        real_logits, _ = discriminator(real)
+        fake_logits, _ = discriminator(fake.detach())
+        return hinge_discriminator_loss(real_logits, fake_logits)
+
+    def training_step(
+        self,
+        modules: dict[str, nn.Module],
+        optimizers: dict[str, Optimizer],
+        batch: dict[str, Tensor],
+        step: int,
+    ) -> dict[str, float]:
+        """A generator step, then a discriminator step, on ``batch``.
+
+        Returns:
+            ``"loss"`` (generator total before its step), ``"l1"``, ``"adv_g"``, ``"fm"``
+            (unweighted), ``"d_loss"`` (discriminator hinge loss before its step).
+        """
+        generator, discriminator = modules["generator"], modules["discriminator"]
+        terms = self.generator_losses(generator, discriminator, batch)
+        optimizers["generator"].zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        optimizers["generator"].step()
+
+        # the generator step's backward also reached the discriminator: clear it first
+        optimizers["discriminator"].zero_grad(set_to_none=True)
+        d_loss = self.discriminator_loss(discriminator, terms["real"], terms["fake"])
+        d_loss.backward()
+        optimizers["discriminator"].step()
+        logged = {key: float(terms[key].detach()) for key in ("loss", "l1", "adv_g", "fm")}
+        logged["d_loss"] = float(d_loss.detach())
+        return logged
+
+    def predict(self, generator: nn.Module, observed_floor: Tensor, unobserved: Tensor) -> Tensor:
+        """Floor probability ``sigmoid(logits)``, float32 ``(N, 1, h, w)`` in [0, 1]."""
+        with torch.no_grad():
+            logits = generator(model_input(observed_floor, unobserved))
+        return torch.sigmoid(logits.float())
+
+
+__all__ = [
+    "LamaObjective",
+    "composite",
+    "feature_matching_loss",
+    "hinge_discriminator_loss",
+    "hinge_generator_loss",
+]
