@@ -79,6 +79,9 @@ class TrainConfig:
         num_workers: DataLoader worker processes (0 = load in the training process).
         deterministic: deterministic cuDNN / cuBLAS kernels, so that a resumed GPU run is
             bit-identical too (CPU runs always are); slower on GPUs.
+        sync_batchnorm: under multi-GPU DDP, BatchNorm layers become SyncBatchNorm, so their
+            statistics are over the global batch as in single-process training (PyTorch
+            has no CPU SyncBatchNorm: gloo runs keep per-process statistics).
         model: the objective's model config as a dict (its dataclass fields).
     """
 
@@ -97,6 +100,7 @@ class TrainConfig:
     grad_checkpointing: bool = False
     num_workers: int = 4
     deterministic: bool = False
+    sync_batchnorm: bool = True
     model: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

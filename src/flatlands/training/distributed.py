@@ -11,6 +11,7 @@ on the global batch. Rank 0 writes checkpoints and logs and runs validation.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -117,16 +118,33 @@ def rank_slice(global_batch: int, context: DistributedContext) -> slice:
     return slice(context.rank * size, (context.rank + 1) * size)
 
 
+def _has_batchnorm(module: nn.Module) -> bool:
+    return any(isinstance(layer, nn.modules.batchnorm._BatchNorm) for layer in module.modules())
+
+
 def wrap_modules(
     modules: Mapping[str, nn.Module], context: DistributedContext, *,
-    find_unused_parameters: bool = False,
+    find_unused_parameters: bool = False, sync_batchnorm: bool = True,
 ) -> dict[str, nn.Module]:
-    """DDP-wrap every module with trainable parameters when distributed (else unchanged)."""
+    """DDP-wrap every module with trainable parameters when distributed (else unchanged).
+
+    With ``sync_batchnorm`` on CUDA, BatchNorm layers inside ``modules`` are replaced in
+    place by SyncBatchNorm (same parameters and buffers, so optimizers and checkpoints are
+    unaffected).
+    """
     if not context.distributed:
         return dict(modules)
     device_ids = [context.device.index] if context.device.type == "cuda" else None
     wrapped: dict[str, nn.Module] = {}
     for name, module in modules.items():
+        if sync_batchnorm and _has_batchnorm(module):
+            if context.device.type == "cuda":
+                if isinstance(module, nn.modules.batchnorm._BatchNorm):
+                    raise ValueError(f"module {name!r} is a bare BatchNorm layer; wrap it")
+                nn.SyncBatchNorm.convert_sync_batchnorm(module)  # converts children in place
+            elif context.is_main:
+                warnings.warn(f"{name}: BatchNorm statistics are per process on "
+                              f"{context.device.type} (SyncBatchNorm needs GPUs)", stacklevel=2)
         if any(parameter.requires_grad for parameter in module.parameters()):
             wrapped[name] = DistributedDataParallel(
                 module, device_ids=device_ids, find_unused_parameters=find_unused_parameters,

@@ -394,7 +394,8 @@ def _train(
     else:
         seed_everything(_rank_seed(config.seed, context.rank))
     wrapped = distributed.wrap_modules(
-        modules, context, find_unused_parameters=objective.find_unused_parameters)
+        modules, context, find_unused_parameters=objective.find_unused_parameters,
+        sync_batchnorm=config.sync_batchnorm)
     generator = modules["generator"]
 
     train_set = open_split(data, "train")

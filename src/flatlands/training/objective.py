@@ -112,14 +112,6 @@ def get_objective(name: str) -> type[Objective]:
     return _OBJECTIVES[name]
 
 
-def objective_names() -> list[str]:
-    """Names of the registered objectives (after importing the built-in ones)."""
-    from flatlands.training import load_builtin_objectives
-
-    load_builtin_objectives()
-    return list(_OBJECTIVES)
-
-
 def model_input(observed_floor: Tensor, unobserved: Tensor) -> Tensor:
     """The network input: channels ``[F_obs, U]``.
 
