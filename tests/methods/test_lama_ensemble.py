@@ -17,16 +17,6 @@ from flatlands.training.objective import model_input
 from flatlands.training.objectives.lama import LamaObjective
 from flatlands.training.pooling import pool_evidence
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny workloads: one intra-op thread (OpenMP threads spin on a busy shared machine)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 RESOLUTION = 64
 
 CONFIG = LamaConfig(

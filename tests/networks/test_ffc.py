@@ -19,15 +19,6 @@ from flatlands.networks.ffc import (
 )
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny workloads: one intra-op thread (OpenMP threads spin on a busy shared machine)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def identity_spectral_conv(unit: FourierUnit) -> None:
     """Make the unit's 1x1 spectral convolution the identity on (re, im) channels."""
     with torch.no_grad():

@@ -15,15 +15,6 @@ from flatlands.networks.ffc import FourierUnit
 from flatlands.networks.lama import LamaConfig, LamaGenerator
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny workloads: one intra-op thread (OpenMP threads spin on a busy shared machine)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def tiny_config(**overrides) -> LamaConfig:
     values = {"base_channels": 4, "n_downsampling": 3, "n_blocks": 1, **overrides}
     return LamaConfig(**values)

@@ -8,16 +8,6 @@ import torch.nn.functional as F
 
 from flatlands.networks import PartialConv2d, PConvUNet, PConvUNetConfig
 
-
-@pytest.fixture(autouse=True, scope="module")
-def single_thread():
-    """Tiny convolutions run fastest on one thread (and don't contend on a shared machine)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 # A 4 x 4 input and a mask with three valid cells: (0, 0) = 1, (0, 1) = 2, (1, 0) = 5.
 FEATURES = torch.arange(1.0, 17.0).reshape(1, 1, 4, 4)
 MASK = torch.tensor(

@@ -10,15 +10,6 @@ import torch
 from flatlands.networks import UNet, UNetConfig
 
 
-@pytest.fixture(autouse=True, scope="module")
-def single_thread():
-    """Tiny convolutions run fastest on one thread (and don't contend on a shared machine)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 def tiny_config(**overrides) -> UNetConfig:
     return UNetConfig(**{"base_channels": 4, "depth": 4, "norm_groups": 2, **overrides})
 

@@ -19,15 +19,6 @@ from flatlands.training.objectives.lama import (
 )
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny workloads: one intra-op thread (OpenMP threads spin on a busy shared machine)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def tiny_config(**overrides) -> LamaConfig:
     values = {
         "base_channels": 8, "n_downsampling": 2, "n_blocks": 1, "discriminator_channels": 8,

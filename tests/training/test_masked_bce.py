@@ -12,16 +12,6 @@ from flatlands.networks import PConvUNet, PConvUNetConfig, UNet, UNetConfig
 from flatlands.training.objective import get_objective, model_input
 from flatlands.training.objectives.masked_bce import PConvUNetObjective, UNetObjective
 
-
-@pytest.fixture(autouse=True, scope="module")
-def single_thread():
-    """Tiny convolutions run fastest on one thread (and don't contend on a shared machine)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 TINY_CONFIGS = {
     "unet": UNetConfig(base_channels=8, depth=3, norm_groups=4),
     "pconv_unet": PConvUNetConfig(widths=(8, 16, 16), kernel_sizes=(7, 5, 3), norm_groups=4),
