@@ -172,3 +172,18 @@ def test_predict_is_the_sigmoid_of_the_logits() -> None:
     with torch.no_grad():
         logits = generator(torch.cat([batch["observed_floor"], batch["unobserved"]], dim=1))
     assert torch.allclose(probability, torch.sigmoid(logits))
+
+
+def test_discriminator_learning_rate_scale_reaches_its_optimizer():
+    from flatlands.training.config import TrainConfig
+    from flatlands.training.loop import build_objective, build_optimizers
+
+    base = TrainConfig.cpu("lama")
+    config = base.replace(lr=1e-3, model={**base.model, "discriminator_lr_scale": 0.1,
+                                          "base_channels": 4, "n_blocks": 1,
+                                          "discriminator_channels": 4})
+    objective = build_objective(config)
+    optimizers, _ = build_optimizers(objective, objective.build_modules(), config)
+    assert optimizers["generator"].param_groups[0]["lr"] == pytest.approx(1e-3)
+    assert optimizers["discriminator"].param_groups[0]["lr"] == pytest.approx(1e-4)
+    assert LamaConfig.paper().discriminator_lr_scale == 1.0  # the paper's shared schedule

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from flatlands.training.config import TrainConfig
-from flatlands.training.loop import train
+from flatlands.training.loop import build_objective, train
 
 ENSEMBLE_METHOD = "lama_ensemble"
 ENSEMBLE_MEMBER_METHOD = "lama"
@@ -57,6 +57,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--checkpoint-every", type=int, default=None,
                         help="write RUN/last every N steps")
     parser.add_argument("--workers", type=int, default=None, help="DataLoader workers")
+    parser.add_argument("--model", action="append", default=[], metavar="NAME=VALUE",
+                        help="override a model config field, e.g. discriminator_lr_scale=0.1 "
+                        "(value read as JSON, else as a string; repeatable)")
     parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: auto)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run, _parser=parser)
@@ -65,6 +68,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     return {field: getattr(args, option) for option, field in _OVERRIDES.items()
             if getattr(args, option) is not None}
+
+
+def model_overrides(items: list[str]) -> dict[str, Any]:
+    """``["name=value", ...]`` -> ``{name: value}`` with values parsed as JSON when they can be.
+
+    Raises:
+        ValueError: an item without ``=``.
+    """
+    values: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--model {item!r} is not NAME=VALUE")
+        try:
+            values[name] = json.loads(text)
+        except json.JSONDecodeError:
+            values[name] = text
+    return values
 
 
 def _is_main_process() -> bool:
@@ -92,7 +113,10 @@ def run(args: argparse.Namespace) -> int:
     method = ENSEMBLE_MEMBER_METHOD if ensemble else args.method
     try:
         config = TrainConfig.preset(args.preset, method, **overrides)
-    except (KeyError, ValueError) as error:
+        if args.model:
+            config = config.replace(model={**config.model, **model_overrides(args.model)})
+            build_objective(config)  # an unknown or bad model field fails here, named
+    except (KeyError, ValueError, TypeError) as error:
         parser.error(str(error).strip("'\""))
     if not ensemble:
         _train_one(config, args, Path(args.out))

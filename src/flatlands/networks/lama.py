@@ -59,6 +59,7 @@ class LamaConfig:
         reconstruction_weight: lambda_rec, weight of the masked L1 loss on M_eval.
         adversarial_weight: lambda_adv, weight of the hinge generator loss.
         feature_matching_weight: lambda_fm, weight of discriminator feature matching.
+        discriminator_lr_scale: discriminator learning rate as a multiple of the generator's.
     """
 
     in_channels: int = 2
@@ -75,6 +76,7 @@ class LamaConfig:
     reconstruction_weight: float = 10.0
     adversarial_weight: float = 10.0
     feature_matching_weight: float = 250.0
+    discriminator_lr_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.in_channels < 1 or self.out_channels < 1:

@@ -229,7 +229,9 @@ def build_optimizers(
                       if parameter.requires_grad]
         options: dict[str, Any] = {"lr": config.lr, "betas": config.betas,
                                    "weight_decay": config.weight_decay}
-        options.update(overrides.get(name, {}))
+        extra = dict(overrides.get(name, {}))
+        options["lr"] = extra.pop("lr", options["lr"]) * extra.pop("lr_scale", 1.0)
+        options.update(extra)
         optimizers[name] = AdamW(parameters, **options)
         schedulers[name] = LambdaLR(optimizers[name], cosine_factor(config.steps))
     return optimizers, schedulers

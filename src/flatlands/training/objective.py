@@ -57,7 +57,8 @@ class Objective(ABC):
 
     def optimizer_options(self) -> dict[str, dict[str, Any]]:
         """Optimizer name -> AdamW keyword overrides (``lr``, ``betas``, ``weight_decay``) of
-        the training config's values; default none (a GAN may give its own betas)."""
+        the training config's values, plus ``lr_scale`` (a factor on the learning rate);
+        default none (a GAN may give its own betas or a slower discriminator)."""
         return {}
 
     @abstractmethod

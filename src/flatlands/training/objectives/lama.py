@@ -103,6 +103,11 @@ class LamaObjective(Objective):
     def optimizer_modules(self) -> dict[str, list[str]]:
         return {"generator": ["generator"], "discriminator": ["discriminator"]}
 
+    def optimizer_options(self) -> dict[str, dict[str, float]]:
+        """The discriminator's learning rate is ``discriminator_lr_scale`` times the
+        generator's (1 in the paper's shared schedule; LaMa's own recipe uses 0.1)."""
+        return {"discriminator": {"lr_scale": self.model_config.discriminator_lr_scale}}
+
     def generator_losses(
         self, generator: nn.Module, discriminator: nn.Module, batch: dict[str, Tensor]
     ) -> dict[str, Tensor]:
