@@ -28,7 +28,9 @@ class MethodSamples:
     def __init__(self, method: CompletionMethod, samples: int, seed: int,
                  checkpoint: str | None = None) -> None:
         self.method, self.samples, self.seed, self.checkpoint = method, samples, seed, checkpoint
-        self.label = method.name
+        # A checkpoint names the row, so two runs of one method stay apart in comparisons.
+        self.label = method.name if checkpoint is None else (
+            f"{method.name} ({Path(checkpoint).name})")
 
     def describe(self) -> dict[str, Any]:
         """The settings that determine the samples (recorded in ``run.json``)."""
