@@ -152,7 +152,7 @@ def test_train_then_evaluate_unet_from_the_command_line(tmp_path, capsys):
     assert main(["evaluate", "--data", str(data), "--method", "unet", "--checkpoint", str(run),
                  "--out", str(out), "--quiet"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["method"] == "unet" and summary["n"] == 2
+    assert summary["method"] == "unet (unet_run)" and summary["n"] == 2  # run names the row
     # the scores are those of the loaded network's clamped completions
     method = create_method("unet", run, device="cpu")
     assert method.model.folder == run / "last"
