@@ -8,12 +8,13 @@ import os
 from pathlib import Path
 from typing import Any
 
+from flatlands.methods.lama_ensemble import MEMBER_SEEDS, member_folder
 from flatlands.training.config import TrainConfig
 from flatlands.training.loop import build_objective, train
 
 ENSEMBLE_METHOD = "lama_ensemble"
 ENSEMBLE_MEMBER_METHOD = "lama"
-ENSEMBLE_SEEDS: tuple[int, ...] = (41, 42, 43, 44)
+ENSEMBLE_SEEDS: tuple[int, ...] = MEMBER_SEEDS
 """LaMa-Ensemble: four LaMa runs with these seeds, in ``RUN/member_<seed>``."""
 
 _OVERRIDES: dict[str, str] = {
@@ -21,11 +22,6 @@ _OVERRIDES: dict[str, str] = {
     "lr": "lr", "val_every": "val_every", "checkpoint_every": "checkpoint_every",
     "workers": "num_workers", "log_every": "log_every", "val_batches": "val_batches",
 }
-
-
-def member_folder(run: str | Path, seed: int) -> Path:
-    """The run folder of the LaMa-Ensemble member with ``seed``."""
-    return Path(run) / f"member_{seed}"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
