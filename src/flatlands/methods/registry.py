@@ -34,9 +34,16 @@ def _load_builtins() -> None:
 
 
 def method_classes() -> dict[str, type[CompletionMethod]]:
-    """All registered methods, name -> class, in registration order."""
+    """All registered methods, name -> class: the built-in ones in :data:`_BUILTIN_MODULES`
+    order (whatever was imported first), then any others in registration order."""
     _load_builtins()
-    return dict(_REGISTRY)
+
+    def rank(item: tuple[str, type[CompletionMethod]]) -> int:
+        module = item[1].__module__
+        return _BUILTIN_MODULES.index(module) if module in _BUILTIN_MODULES else len(
+            _BUILTIN_MODULES)
+
+    return dict(sorted(_REGISTRY.items(), key=rank))
 
 
 def create_method(
