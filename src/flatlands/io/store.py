@@ -66,6 +66,7 @@ import numpy as np
 from tqdm import tqdm
 
 from flatlands import __version__
+from flatlands.atomic import atomic_write_text
 from flatlands.errors import FlatLandsDataError, InvariantError
 from flatlands.io.release import DEFAULT_OOD_SOURCES, SPLITS, Release, canonical_source
 from flatlands.observation import MAP_NAMES, Observation, check_invariants
@@ -385,18 +386,9 @@ def _prepare_output(out: Path) -> list[str]:
 
 
 def _write_json_atomic(path: Path, content: dict[str, Any]) -> None:
-    handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
-                                    suffix=_TEMP_SUFFIX)
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as file:
-            json.dump(content, file, indent=2, ensure_ascii=False)
-            file.write("\n")
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(name, path)
-    except BaseException:
-        Path(name).unlink(missing_ok=True)
-        raise
+    """Write ``content`` as JSON atomically; the temporary sibling ends in ``_TEMP_SUFFIX``
+    (the suffix :mod:`flatlands.atomic` uses), so a later pack can clear leftovers."""
+    atomic_write_text(path, json.dumps(content, indent=2, ensure_ascii=False) + "\n")
 
 
 def write_store(

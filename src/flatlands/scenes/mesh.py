@@ -621,16 +621,29 @@ def fill_valid(floor: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
     return ndimage.binary_fill_holes(floor | obstacle)
 
 
+def requested_labels(geometry: ScanGeometry, config: MeshSourceConfig, path: Path,
+                     elements: tuple[str, ...] = ("face", "vertex"),
+                     what: str = "fields") -> LabelField | None:
+    """The semantic label field ``config`` asks for, ``None`` when floor comes from height.
+
+    Raises:
+        FlatLandsDataError: ``floor_from="labels"`` and no listed field is present.
+    """
+    if config.floor_from == "height":
+        return None
+    labels = find_label_field(geometry, config.label_fields, elements=elements)
+    if labels is None and config.floor_from == "labels":
+        raise FlatLandsDataError(
+            path, f"labels requested (floor_from='labels') but none of the {what} "
+                  f"{list(config.label_fields)} is present ({describe_properties(geometry)})")
+    return labels
+
+
 def _floor_faces(geometry: ScanGeometry, vertices: np.ndarray, config: MeshSourceConfig,
                  path: Path) -> tuple[np.ndarray, float, dict[str, Any]]:
     """``(floor face mask (M,), floor height, metadata facts)`` for a transformed mesh."""
     faces = geometry.faces
-    labels = (None if config.floor_from == "height"
-              else find_label_field(geometry, config.label_fields))
-    if labels is None and config.floor_from == "labels":
-        raise FlatLandsDataError(
-            path, f"labels requested (floor_from='labels') but none of the fields "
-                  f"{list(config.label_fields)} is present ({describe_properties(geometry)})")
+    labels = requested_labels(geometry, config, path)
     if labels is not None:
         floor_ids = floor_label_ids(config.floor_labels, config.label_names)
         if labels.element == "face":

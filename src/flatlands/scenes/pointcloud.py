@@ -35,12 +35,11 @@ from flatlands.scenes.mesh import (
     MeshSourceConfig,
     RasterFrame,
     check_source_config,
-    describe_properties,
-    find_label_field,
     floor_label_ids,
     no_floor_label_rule,
     percentile_floor_height,
     read_scan,
+    requested_labels,
 )
 from flatlands.scenes.scene import BEVScene, SceneMetadata
 
@@ -124,12 +123,8 @@ def load_pointcloud_scene(path: str | Path,
     points = apply_axis_transform(geometry.vertices, config.axis_transform)
     z = points[:, 2]
 
-    labels = (None if config.floor_from == "height"
-              else find_label_field(geometry, config.label_fields, elements=("vertex",)))
-    if labels is None and config.floor_from == "labels":
-        raise FlatLandsDataError(
-            path, f"labels requested (floor_from='labels') but none of the per-point fields "
-                  f"{list(config.label_fields)} is present ({describe_properties(geometry)})")
+    labels = requested_labels(geometry, config, path, elements=("vertex",),
+                              what="per-point fields")
     if labels is not None:
         floor_ids = floor_label_ids(config.floor_labels, config.label_names)
         is_floor = np.isin(labels.values, list(floor_ids))
