@@ -23,13 +23,22 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
                         help="skip and count invalid observations instead of stopping")
 
 
-def add_method_arguments(parser: argparse.ArgumentParser, required: bool) -> None:
-    """``--method``, ``--checkpoint``, ``--samples``, ``--seed``."""
+def add_method_arguments(parser: argparse.ArgumentParser, required: bool,
+                         sweep: bool = False) -> None:
+    """``--method``, ``--checkpoint``, ``--samples``, ``--seed``, and the sampler options
+    ``--steps`` / ``--guidance`` (several values each when ``sweep``)."""
     parser.add_argument("--method", required=required,
                         help="registered method (flatlands methods)")
     parser.add_argument("--checkpoint", default=None, help="model folder of a learned method")
     parser.add_argument("--samples", "-K", type=int, default=1, help="samples K per observation")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+    many = {"nargs": "+"} if sweep else {}
+    suffix = " (several values: one evaluation each and OUT/sweep.md)" if sweep else ""
+    parser.add_argument("--steps", type=int, default=None, metavar="N", **many,
+                        help="sampler steps of diffusion / flow_matching / fm_xattn (default: "
+                        "50, 50, 25)" + suffix)
+    parser.add_argument("--guidance", type=float, default=None, metavar="S", **many,
+                        help="classifier-free guidance scale s (default: 2)" + suffix)
 
 
 def split_value(split: str) -> str | None:

@@ -11,7 +11,12 @@ from flatlands.commands._common import (
     split_value,
 )
 from flatlands.evaluation.runner import compare, evaluate
-from flatlands.evaluation.sources import PredictionSamples, method_source
+from flatlands.evaluation.sources import (
+    PredictionSamples,
+    check_sampler_options,
+    method_source,
+)
+from flatlands.evaluation.sweep import SWEEP_PARAMETERS, render_sweep, sweep
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -19,7 +24,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "evaluate", help="score a method (or a predictions folder) with the paper's protocol",
         description="Score a method or a predictions folder on a release folder, zip or packed "
         "store. Writes OUT/per_observation.csv, OUT/summary.json and OUT/tables.md; a rerun "
-        "resumes. With --compare OUT1 OUT2 ..., combine finished runs into one table.",
+        "resumes. With --compare OUT1 OUT2 ..., combine finished runs into one table. With "
+        "several --guidance (or --steps) values, evaluate a sampler once per value into "
+        "OUT/guidance_<s> (OUT/steps_<n>) and write OUT/sweep.md.",
     )
     parser.add_argument("--compare", nargs="+", metavar="RUN", default=None,
                         help="combine finished evaluate outputs into one comparison table")
@@ -34,7 +41,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     for action in data._group_actions:
         if action.dest == "data":
             action.required = False
-    add_method_arguments(parser, required=False)
+    add_method_arguments(parser, required=False, sweep=True)
     parser.set_defaults(func=run, _parser=parser)
 
 
@@ -47,15 +54,39 @@ def run(args: argparse.Namespace) -> int:
         parser.error("--data and --out are required (or use --compare)")
     if (args.method is None) == (args.predictions is None):
         parser.error("give exactly one of --method and --predictions")
+    options = dict(split=split_value(args.split), batch_size=args.batch_size, limit=args.limit,
+                   ood_sources=ood_sources(args), skip_invalid=args.skip_invalid,
+                   overwrite=args.overwrite, progress=not args.quiet)
+    swept = [name for name in SWEEP_PARAMETERS if len(getattr(args, name) or ()) > 1]
+    if len(swept) > 1:
+        parser.error("sweep one of --guidance and --steps at a time")
     if args.predictions is not None:
+        if args.steps or args.guidance:
+            parser.error("--steps and --guidance apply to a --method, not to --predictions")
         source = PredictionSamples(args.predictions)
+    elif swept:
+        parameter = swept[0]
+        other = "steps" if parameter == "guidance" else "guidance"
+        fixed = {other: getattr(args, other)[0]} if getattr(args, other) else {}
+        try:
+            check_sampler_options(args.method, {parameter: 1, **fixed})
+        except ValueError as error:
+            parser.error(str(error))
+        rows = sweep(args.data, args.method, args.checkpoint, parameter,
+                     getattr(args, parameter), args.out, samples=args.samples,
+                     seed=args.seed, fixed=fixed, **options)
+        print(render_sweep(rows, parameter))
+        print(f"sweep of {len(rows)} {parameter} values in {args.out}")
+        return 0
     else:
-        source = method_source(args.method, args.checkpoint, args.samples, args.seed)
-    summary = evaluate(
-        args.data, source, args.out, split=split_value(args.split), batch_size=args.batch_size,
-        limit=args.limit, ood_sources=ood_sources(args), skip_invalid=args.skip_invalid,
-        overwrite=args.overwrite, progress=not args.quiet,
-    )
+        try:
+            source = method_source(
+                args.method, args.checkpoint, args.samples, args.seed,
+                steps=args.steps[0] if args.steps else None,
+                guidance=args.guidance[0] if args.guidance else None)
+        except ValueError as error:
+            parser.error(str(error))
+    summary = evaluate(args.data, source, args.out, **options)
     fidelity = summary["fidelity"]
     print(f"{summary['method']}: N = {summary['n']} "
           f"(ID {summary['n_id']}, OOD {summary['n_ood']}); "

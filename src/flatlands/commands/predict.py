@@ -29,7 +29,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    source = method_source(args.method, args.checkpoint, args.samples, args.seed)
+    try:
+        source = method_source(args.method, args.checkpoint, args.samples, args.seed,
+                               steps=args.steps, guidance=args.guidance)
+    except ValueError as error:
+        raise SystemExit(f"flatlands predict: {error}") from error
     counts = predict(
         args.data, source, args.out, split=split_value(args.split), batch_size=args.batch_size,
         limit=args.limit, ood_sources=ood_sources(args), skip_invalid=args.skip_invalid,

@@ -10,7 +10,12 @@ from typing import Any
 import numpy as np
 
 from flatlands.errors import FlatLandsDataError
-from flatlands.methods import CompletionMethod, create_method, observation_seed
+from flatlands.methods import (
+    CompletionMethod,
+    create_method,
+    method_classes,
+    observation_seed,
+)
 from flatlands.observation import Observation
 from flatlands.predictions import read_info, read_prediction
 
@@ -31,11 +36,12 @@ class MethodSamples:
         # A checkpoint names the row, so two runs of one method stay apart in comparisons.
         self.label = method.name if checkpoint is None else (
             f"{method.name} ({Path(checkpoint).name})")
+        self.label += method.settings_label()
 
     def describe(self) -> dict[str, Any]:
         """The settings that determine the samples (recorded in ``run.json``)."""
         return {"method": self.method.name, "checkpoint": self.checkpoint,
-                "samples": self.samples, "seed": self.seed}
+                "samples": self.samples, "seed": self.seed, **self.method.settings()}
 
     def __call__(self, observations: Sequence[Observation]) -> np.ndarray:
         """bool ``(N, K, H, W)`` clamped completions."""
@@ -76,8 +82,29 @@ class PredictionSamples:
         return np.stack(batch)
 
 
+SAMPLER_OPTIONS: tuple[str, ...] = ("steps", "guidance")
+
+
+def check_sampler_options(name: str, options: dict[str, Any]) -> None:
+    """Raise ``ValueError`` when sampler options are given to a method without a sampler."""
+    cls = method_classes().get(name)
+    if cls is None:
+        return  # create_method reports the unknown name
+    unknown = [key for key in SAMPLER_OPTIONS
+               if options.get(key) is not None and key not in cls.sampler_options]
+    if unknown:
+        raise ValueError(f"method {name!r} has no sampler: it takes no "
+                         f"{', '.join('--' + key for key in unknown)}")
+
+
 def method_source(name: str, checkpoint: str | None, samples: int, seed: int,
                   **options: Any) -> MethodSamples:
-    """Build the sample source of a registered method."""
+    """Build the sample source of a registered method.
+
+    ``options`` whose value is None are dropped; sampler options (``steps``, ``guidance``)
+    given to a method without a sampler raise ``ValueError``.
+    """
+    options = {key: value for key, value in options.items() if value is not None}
+    check_sampler_options(name, options)
     method = create_method(name, checkpoint, **options)
     return MethodSamples(method, samples, seed, checkpoint=checkpoint)

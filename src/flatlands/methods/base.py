@@ -50,11 +50,23 @@ class CompletionMethod(ABC):
         name: registry name (e.g. ``all_floor``).
         stochastic: whether different seeds give different samples.
         needs_checkpoint: whether :func:`flatlands.methods.create_method` requires one.
+        sampler_options: the sampler options its constructor takes.
     """
 
     name: ClassVar[str] = ""
     stochastic: ClassVar[bool] = False
     needs_checkpoint: ClassVar[bool] = False
+    sampler_options: ClassVar[tuple[str, ...]] = ()
+    """Constructor options that change the sampler (``steps``, ``guidance``), if any."""
+
+    def settings(self) -> dict[str, object]:
+        """The options that determine the samples beyond name, checkpoint, K and seed."""
+        return {}
+
+    def settings_label(self) -> str:
+        """Row-label suffix naming the settings that differ from the method's defaults
+        (empty when all are the defaults)."""
+        return ""
 
     def complete(
         self,

@@ -14,6 +14,7 @@ _BUILTIN_MODULES: tuple[str, ...] = (
     "flatlands.methods.naive",
     "flatlands.methods.learned",
     "flatlands.methods.lama_ensemble",
+    "flatlands.methods.samplers",
 )
 """Modules whose import registers the built-in methods."""
 

@@ -14,8 +14,10 @@ import importlib
 BUILTIN_OBJECTIVE_MODULES: tuple[str, ...] = (
     "flatlands.training.objectives.masked_bce",
     "flatlands.training.objectives.lama",
+    "flatlands.training.objectives.generative",
 )
-"""Modules whose import registers the built-in objectives (``unet``, ``pconv_unet``, ``lama``)."""
+"""Modules whose import registers the built-in objectives (``unet``, ``pconv_unet``, ``lama``,
+``diffusion``, ``flow_matching``, ``fm_xattn``)."""
 
 
 def load_builtin_objectives() -> None:

@@ -180,3 +180,18 @@ def masked_l1(prediction: Tensor, target: Tensor, eval_mask: Tensor) -> Tensor:
     """
     per_cell = (prediction - target.to(prediction.dtype)).abs()
     return _masked_mean(per_cell, eval_mask)
+
+
+def masked_mse(prediction: Tensor, target: Tensor, eval_mask: Tensor) -> Tensor:
+    """Squared error on M_eval, normalised per observation like :func:`masked_bce`.
+
+    Args:
+        prediction: float ``(N, 1, h, w)`` (e.g. predicted noise or velocity).
+        target: float, same shape.
+        eval_mask: M_eval, bool/float in {0, 1}, same shape.
+
+    Returns:
+        scalar: mean over observations (with non-empty M_eval) of the mean squared error.
+    """
+    per_cell = (prediction - target.to(prediction.dtype)).square()
+    return _masked_mean(per_cell, eval_mask)

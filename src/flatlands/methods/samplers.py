@@ -1,0 +1,203 @@
+"""The stochastic posterior samplers behind the method interface: ``diffusion``,
+``flow_matching`` and ``fm_xattn``.
+
+Each loads a training run (``best/``, else ``last/``) of its objective
+(:mod:`flatlands.training.objectives.generative`), pools the canonical evidence to the
+model's resolution, and draws K samples per observation from Gaussian noise seeded by the
+observation's seed: sample ``k`` of an observation starts from the ``k``-th
+``(1, r, r)`` draw of ``torch.Generator().manual_seed(seed)``, so samples do not depend on
+the batch, the device or the order. The K samples of a chunk of observations and the
+guided/null passes run as one batched network forward per solver stage; ``sequential=True``
+runs one sample and one pass at a time instead (the reference the benchmark compares with;
+same samples).
+
+The result is the floor probability ``clip((x + 1) / 2, 0, 1)`` of each final signal
+``(N, K, r, r)``; the base class upsamples it, thresholds it at 0.5 and clamps it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from flatlands.methods.learned import LearnedMethod
+from flatlands.methods.registry import register_method
+from flatlands.sampling import CountedFunction, floor_probability
+from flatlands.training.checkpoint import LoadedModel
+from flatlands.training.objectives.generative import GenerativeObjective
+from flatlands.training.pooling import pool_evidence
+
+
+def sample_noise(seeds: np.ndarray, samples: int, resolution: int) -> Tensor:
+    """The initial noise of every sample: float32 ``(N, K, 1, r, r)``, row ``i`` drawn from
+    ``torch.Generator().manual_seed(seeds[i])`` (on the CPU, so any device gets the same)."""
+    noise = torch.empty((len(seeds), samples, 1, resolution, resolution), dtype=torch.float32)
+    for index, seed in enumerate(seeds):
+        generator = torch.Generator().manual_seed(int(seed))
+        noise[index] = torch.randn((samples, 1, resolution, resolution), generator=generator)
+    return noise
+
+
+@dataclass
+class SamplingStats:
+    """Work of the last :meth:`SamplerMethod.predict` call.
+
+    Attributes:
+        solver_evaluations: solver function evaluations per sample (NFE: DDIM 1 per step,
+            Heun 2 per step).
+        network_rows: network evaluations per sample (NFE x 2 with guidance: the
+            conditional and the null pass).
+        forward_calls: network forward calls made (batched: one per solver stage per chunk).
+        samples: samples drawn.
+    """
+
+    solver_evaluations: int = 0
+    network_rows: int = 0
+    forward_calls: int = 0
+    samples: int = 0
+
+
+class SamplerMethod(LearnedMethod):
+    """A trained sampler of one generative objective (subclasses set :attr:`name`).
+
+    Args:
+        model: the loaded model (its objective must be :attr:`name`).
+        batch_size: observations per chunk; a chunk runs ``batch_size * K`` samples at once
+            (x 2 with guidance).
+        device: where the network runs.
+        steps: sampler steps (default: the method's paper value, 50 or 25).
+        guidance: classifier-free guidance scale s (default 2.0).
+        sequential: one sample and one pass per forward (slow reference).
+    """
+
+    stochastic: ClassVar[bool] = True
+    sampler_options: ClassVar[tuple[str, ...]] = ("steps", "guidance")
+
+    def __init__(
+        self, model: LoadedModel, batch_size: int = 16,
+        device: str | torch.device | None = None, steps: int | None = None,
+        guidance: float | None = None, sequential: bool = False,
+    ) -> None:
+        super().__init__(model, batch_size=batch_size, device=device)
+        objective = model.objective
+        if not isinstance(objective, GenerativeObjective):
+            raise TypeError(f"{model.folder}: {objective.name!r} is not a sampler objective")
+        self.objective: GenerativeObjective = objective
+        self.steps = objective.default_steps if steps is None else int(steps)
+        self.guidance = objective.default_guidance if guidance is None else float(guidance)
+        if self.steps < 1:
+            raise ValueError(f"steps must be >= 1, got {self.steps}")
+        if self.guidance < 0:
+            raise ValueError(f"guidance must be >= 0, got {self.guidance}")
+        self.sequential = sequential
+        self.stats = SamplingStats()
+
+    def settings(self) -> dict[str, Any]:
+        """The sampler settings that determine the samples."""
+        return {"steps": self.steps, "guidance": self.guidance}
+
+    @property
+    def nfe(self) -> int:
+        """Solver function evaluations per sample (DDIM: steps; Heun: 2 x steps); each is
+        one batched forward (two network passes per sample with guidance)."""
+        return self.objective.evaluations_per_step * self.steps
+
+    def settings_label(self) -> str:
+        """``" [steps 10, s 1.0]"`` for the settings that differ from the paper's."""
+        changed = []
+        if self.steps != self.objective.default_steps:
+            changed.append(f"steps {self.steps}")
+        if self.guidance != self.objective.default_guidance:
+            changed.append(f"s {self.guidance:g}")
+        return f" [{', '.join(changed)}]" if changed else ""
+
+    def sample_signal(self, observed_floor: Tensor, unobserved: Tensor, noise: Tensor) -> Tensor:
+        """Final signals of a batch of sample rows (all float ``(B, 1, r, r)`` on the device).
+
+        Batched: one call of the objective's sampler over all rows. Sequential: each row
+        alone, the guided and null passes as separate forwards.
+        """
+        generator = CountedFunction(self.model.generator)
+        if not self.sequential:
+            rows = [self.objective.sample(generator, observed_floor, unobserved, noise,
+                                          self.steps, self.guidance)]
+        else:
+            rows = [self.objective.sample(generator, observed_floor[i:i + 1],
+                                          unobserved[i:i + 1], noise[i:i + 1], self.steps,
+                                          self.guidance, batched=False)
+                    for i in range(noise.shape[0])]
+        per_sample_rows = generator.rows // max(noise.shape[0], 1)
+        self.stats.network_rows = per_sample_rows
+        self.stats.solver_evaluations = per_sample_rows // (2 if self.guidance else 1)
+        self.stats.forward_calls += generator.calls
+        self.stats.samples += noise.shape[0]
+        return torch.cat(rows)
+
+    @torch.no_grad()
+    def predict(
+        self, observed_floor: np.ndarray, unobserved: np.ndarray, samples: int,
+        seeds: np.ndarray,
+    ) -> np.ndarray:
+        """K floor probabilities per observation at the model resolution.
+
+        Args:
+            observed_floor, unobserved: bool ``(N, H, W)``, ``H`` a multiple of r.
+            samples: K.
+            seeds: int64 ``(N,)``; observation ``i``'s noise comes from ``seeds[i]``.
+
+        Returns:
+            float32 ``(N, K, r, r)`` in [0, 1].
+        """
+        resolution = self.resolution
+        height, width = observed_floor.shape[-2:]
+        if height != width or height % resolution:
+            raise ValueError(f"evidence of {height} x {width} does not pool to the model's "
+                             f"{resolution} x {resolution}")
+        factor = height // resolution
+        self.model.generator.eval()
+        self.stats = SamplingStats()
+        outputs: list[np.ndarray] = []
+        for start in range(0, observed_floor.shape[0], self.batch_size):
+            chunk = slice(start, start + self.batch_size)
+            observed_r, unobserved_r = pool_evidence(
+                torch.from_numpy(np.ascontiguousarray(observed_floor[chunk]))[:, None],
+                torch.from_numpy(np.ascontiguousarray(unobserved[chunk]))[:, None], factor)
+            count = observed_r.shape[0]
+            noise = sample_noise(seeds[chunk], samples, resolution).flatten(0, 1)
+
+            def rows(maps: Tensor) -> Tensor:  # (n, 1, r, r) -> (n K, 1, r, r)
+                return maps.float().repeat_interleave(samples, dim=0).to(self.device)
+
+            signal = self.sample_signal(rows(observed_r), rows(unobserved_r),
+                                        noise.to(self.device))
+            probability = floor_probability(signal).reshape(count, samples, resolution,
+                                                            resolution)
+            outputs.append(probability.cpu().numpy())
+        if not outputs:
+            return np.zeros((0, samples, resolution, resolution), dtype=np.float32)
+        return np.concatenate(outputs).astype(np.float32, copy=False)
+
+
+@register_method
+class DiffusionMethod(SamplerMethod):
+    """Pixel-space DDPM (cosine, T = 1000): DDIM 50 steps, CFG s = 2, per-step clamping."""
+
+    name = "diffusion"
+
+
+@register_method
+class FlowMatchingMethod(SamplerMethod):
+    """Flow Matching (OT path): Heun 50 steps, CFG s = 2, per-stage clamping."""
+
+    name = "flow_matching"
+
+
+@register_method
+class FMXAttnMethod(SamplerMethod):
+    """Flow Matching with a condition encoder and cross-attention: Heun 25 steps, s = 2."""
+
+    name = "fm_xattn"

@@ -1,0 +1,57 @@
+"""Heun's second-order ODE solver (Karras et al. 2022) for dx/dt = v(x, t), t from 0 to 1.
+
+With ``N`` steps of size ``h = 1 / N``::
+
+    d1 = v(x, t);  x~ = x + h d1;  d2 = v(x~, t + h);  x <- x + h (d1 + d2) / 2
+
+Two velocity evaluations per step (NFE = 2 N). With evidence clamping, the observed cells of
+both the predictor ``x~`` and the corrected ``x`` are reset to the path value at ``t + h``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from torch import Tensor
+
+from flatlands.sampling.clamping import EvidenceClamp
+
+
+@torch.no_grad()
+def heun_solve(
+    velocity: Callable[[Tensor, Tensor], Tensor],
+    start: Tensor,
+    steps: int,
+    clamp: EvidenceClamp | None = None,
+) -> Tensor:
+    """Integrate from ``x(0) = start`` to t = 1.
+
+    Args:
+        velocity: ``v(x, t)`` with ``t`` float ``(B,)``; returns ``x``'s shape.
+        start: x(0), float ``(B, C, h, w)`` (the Gaussian noise x_0).
+        steps: N >= 1 Heun steps.
+        clamp: per-stage evidence clamping.
+
+    Returns:
+        x(1), float ``(B, C, h, w)``.
+    """
+    if steps < 1:
+        raise ValueError(f"Heun steps must be >= 1, got {steps}")
+    signal = start.float()
+    batch = signal.shape[0]
+    if clamp is not None:
+        signal = clamp.flow(signal, 0.0)
+    times = torch.linspace(0.0, 1.0, steps + 1, dtype=torch.float64)
+    for index in range(steps):
+        now, after = float(times[index]), float(times[index + 1])
+        size = after - now
+        first = velocity(signal, torch.full((batch,), now, device=signal.device)).float()
+        predicted = signal + size * first
+        if clamp is not None:
+            predicted = clamp.flow(predicted, after)
+        second = velocity(predicted, torch.full((batch,), after, device=signal.device)).float()
+        signal = signal + size * 0.5 * (first + second)
+        if clamp is not None:
+            signal = clamp.flow(signal, after)
+    return signal

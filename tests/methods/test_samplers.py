@@ -1,0 +1,121 @@
+"""The sampler methods behind the completion interface: clamping, seeds, batching, NFE."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from flatlands.methods import create_method
+from flatlands.methods.samplers import SamplerMethod, sample_noise
+from flatlands.training.checkpoint import save_model
+from flatlands.training.objectives.generative import (
+    DiffusionConfig,
+    DiffusionObjective,
+    FlowMatchingConfig,
+    FlowMatchingObjective,
+    FMXAttnConfig,
+    FMXAttnObjective,
+)
+
+TINY = dict(base_channels=8, channel_multipliers=(1, 2, 2, 2), blocks_per_level=1,
+            norm_groups=4, attention_heads=2, encoder_channels=8)
+RECIPES = {"flow_matching": (FlowMatchingObjective, FlowMatchingConfig),
+           "diffusion": (DiffusionObjective, DiffusionConfig),
+           "fm_xattn": (FMXAttnObjective, FMXAttnConfig)}
+
+
+def _save(tmp_path, name: str):
+    objective_class, config_class = RECIPES[name]
+    torch.manual_seed(0)
+    objective = objective_class(config_class(**TINY))
+    modules = objective.build_modules()
+    with torch.no_grad():  # zero-initialised layers would make the network output 0
+        for parameter_name, parameter in modules["generator"].named_parameters():
+            if parameter_name.endswith("weight") and torch.count_nonzero(parameter) == 0:
+                torch.nn.init.normal_(parameter, std=0.2)
+    return save_model(tmp_path / name / "best", objective, modules, resolution=32)
+
+
+def _evidence(count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    unobserved = np.zeros((count, 256, 256), dtype=bool)
+    for index in range(count):
+        row, col = rng.integers(0, 96, 2)
+        unobserved[index, row:row + 160, col:col + 128] = True
+    observed_floor = (rng.random((count, 256, 256)) > 0.4) & ~unobserved
+    return observed_floor, unobserved
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    root = tmp_path_factory.mktemp("samplers")
+    return {name: _save(root, name) for name in RECIPES}
+
+
+@pytest.mark.parametrize("name", list(RECIPES))
+def test_samples_keep_the_evidence_differ_across_seeds_and_repeat_for_a_seed(folders, name):
+    method = create_method(name, folders[name], steps=3, device="cpu")
+    assert isinstance(method, SamplerMethod) and method.stochastic
+    observed_floor, unobserved = _evidence(3)
+    samples = method.complete(observed_floor, unobserved, samples=4, seed=[1, 2, 3])
+    assert samples.shape == (3, 4, 256, 256) and samples.dtype == bool
+    for index in range(3):
+        for k in range(4):
+            outside = ~unobserved[index]
+            assert np.array_equal(samples[index, k][outside], observed_floor[index][outside])
+    # the K samples of an observation differ, and so do other seeds' samples
+    assert not np.array_equal(samples[0, 0], samples[0, 1])
+    again = method.complete(observed_floor, unobserved, samples=4, seed=[1, 2, 3])
+    assert np.array_equal(samples, again)
+    other = method.complete(observed_floor, unobserved, samples=4, seed=[7, 8, 9])
+    assert not np.array_equal(samples, other)
+
+
+@pytest.mark.parametrize("name", ["flow_matching", "diffusion"])
+def test_batched_and_sequential_sampling_give_the_same_samples(folders, name):
+    observed_floor, unobserved = _evidence(2, seed=1)
+    seeds = np.array([11, 12])
+    batched = create_method(name, folders[name], steps=2, device="cpu", batch_size=2)
+    sequential = create_method(name, folders[name], steps=2, device="cpu", sequential=True)
+    one_by_one = create_method(name, folders[name], steps=2, device="cpu", batch_size=1)
+    reference = batched.predict(observed_floor, unobserved, 3, seeds)
+    np.testing.assert_allclose(sequential.predict(observed_floor, unobserved, 3, seeds),
+                               reference, atol=1e-4)
+    np.testing.assert_allclose(one_by_one.predict(observed_floor, unobserved, 3, seeds),
+                               reference, atol=1e-4)
+    # batched: one forward per solver stage for the whole chunk; sequential: 2 per sample
+    assert batched.stats.forward_calls == batched.stats.solver_evaluations
+    assert sequential.stats.forward_calls == 6 * 2 * sequential.stats.solver_evaluations
+
+
+@pytest.mark.parametrize("name,steps,per_step", [("flow_matching", 4, 2), ("diffusion", 4, 1),
+                                                 ("fm_xattn", 3, 2)])
+def test_nfe_is_counted_per_sample(folders, name, steps, per_step):
+    observed_floor, unobserved = _evidence(2)
+    method = create_method(name, folders[name], steps=steps, device="cpu")
+    method.predict(observed_floor, unobserved, 4, np.array([0, 1]))
+    assert method.stats.solver_evaluations == steps * per_step == method.nfe
+    assert method.stats.network_rows == 2 * steps * per_step  # guided: conditional + null
+    assert method.stats.samples == 8
+    unguided = create_method(name, folders[name], steps=steps, guidance=0.0, device="cpu")
+    unguided.predict(observed_floor, unobserved, 4, np.array([0, 1]))
+    assert unguided.stats.network_rows == steps * per_step
+
+
+def test_defaults_are_the_papers_sampler_settings(folders):
+    assert create_method("diffusion", folders["diffusion"], device="cpu").settings() == {
+        "steps": 50, "guidance": 2.0}
+    assert create_method("flow_matching", folders["flow_matching"], device="cpu").steps == 50
+    assert create_method("fm_xattn", folders["fm_xattn"], device="cpu").steps == 25
+    with pytest.raises(ValueError, match="guidance"):
+        create_method("fm_xattn", folders["fm_xattn"], guidance=-1.0, device="cpu")
+    with pytest.raises(ValueError, match="not 'diffusion'"):
+        create_method("diffusion", folders["flow_matching"], device="cpu")
+
+
+def test_noise_comes_from_the_observation_seed_alone():
+    noise = sample_noise(np.array([5, 6]), 3, 8)
+    assert noise.shape == (2, 3, 1, 8, 8)
+    expected = torch.randn((3, 1, 8, 8), generator=torch.Generator().manual_seed(6))
+    assert torch.equal(noise[1], expected)

@@ -1,0 +1,174 @@
+"""The sampler objectives: masked MSE, the probability paths, condition dropout, sampling
+through the objective with closed-form networks, and a loss that goes down."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from torch import nn
+
+from flatlands.training.objective import masked_mse, model_input
+from flatlands.training.objectives.generative import (
+    DiffusionConfig,
+    DiffusionObjective,
+    FlowMatchingConfig,
+    FlowMatchingObjective,
+    FMXAttnConfig,
+    FMXAttnObjective,
+)
+
+TINY = dict(base_channels=8, channel_multipliers=(1, 2, 2, 2), blocks_per_level=1,
+            norm_groups=4, attention_heads=2, encoder_channels=8)
+
+
+def _batch(count: int = 4, side: int = 16, seed: int = 0) -> dict[str, torch.Tensor]:
+    generator = torch.Generator().manual_seed(seed)
+    floor = (torch.rand((count, 1, side, side), generator=generator) > 0.4).float()
+    unobserved = torch.zeros_like(floor)
+    unobserved[..., :, side // 2:] = 1.0
+    return {"observed_floor": floor * (1 - unobserved), "unobserved": unobserved,
+            "floor": floor, "valid": torch.ones_like(floor), "eval_mask": unobserved.clone()}
+
+
+def test_masked_mse_is_the_per_observation_mean_on_the_mask():
+    prediction = torch.tensor([[[[1.0, 2.0], [0.0, 5.0]]], [[[3.0, 0.0], [0.0, 0.0]]]])
+    target = torch.zeros_like(prediction)
+    mask = torch.tensor([[[[1, 1], [0, 0]]], [[[1, 0], [0, 0]]]])
+    # observation 1: (1 + 4) / 2 = 2.5; observation 2: 9 / 1 = 9 -> mean 5.75
+    assert float(masked_mse(prediction, target, mask)) == pytest.approx(5.75)
+
+
+def test_flow_matching_pair_lies_on_the_straight_path_with_velocity_target():
+    objective = FlowMatchingObjective(FlowMatchingConfig(**TINY))
+    clean = torch.where(torch.rand(3, 1, 4, 4) > 0.5, 1.0, -1.0)
+    noise = torch.randn_like(clean)
+    signal, time, target = objective.training_pair(clean, noise)
+    t = time[:, None, None, None]
+    torch.testing.assert_close(signal, (1 - t) * noise + t * clean)
+    torch.testing.assert_close(target, clean - noise)
+    assert time.shape == (3,) and bool(((time >= 0) & (time <= 1)).all())
+
+
+def test_diffusion_pair_is_the_forward_process_with_noise_target():
+    objective = DiffusionObjective(DiffusionConfig(**TINY))
+    clean = torch.where(torch.rand(5, 1, 4, 4) > 0.5, 1.0, -1.0)
+    noise = torch.randn_like(clean)
+    signal, time, target = objective.training_pair(clean, noise)
+    steps = torch.round(time * 1000).long()
+    assert torch.equal(steps.float() / 1000, time)  # times are the discrete t / T
+    a = objective.alpha_bar[steps].float()[:, None, None, None]
+    torch.testing.assert_close(signal, a.sqrt() * clean + (1 - a).sqrt() * noise)
+    assert torch.equal(target, noise)
+
+
+class Recorder(nn.Module):
+    """A 'network' that records its condition input; one parameter so AdamW has work."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.zeros(()))
+        self.conditions: list[torch.Tensor] = []
+
+    def forward(self, signal, time, condition):
+        self.conditions.append(condition.detach().clone())
+        return signal * self.weight
+
+
+def test_condition_dropout_zeroes_whole_conditions_at_its_rate():
+    objective = FlowMatchingObjective(FlowMatchingConfig(**TINY, condition_dropout=0.3))
+    recorder = Recorder()
+    optimizer = torch.optim.AdamW(recorder.parameters())
+    batch = _batch(count=64)
+    torch.manual_seed(0)
+    for step in range(20):
+        objective.training_step({"generator": recorder}, {"generator": optimizer}, batch, step)
+    full = model_input(batch["observed_floor"], batch["unobserved"])
+    dropped = kept = 0
+    for condition in recorder.conditions:
+        for row, expected in zip(condition, full, strict=True):
+            if torch.count_nonzero(row) == 0:
+                dropped += 1
+            else:
+                assert torch.equal(row, expected)  # kept conditions are untouched
+                kept += 1
+    rate = dropped / (dropped + kept)
+    assert abs(rate - 0.3) < 4 * math.sqrt(0.3 * 0.7 / 1280)  # 1280 Bernoulli(0.3) draws
+
+
+def test_sampling_with_the_optimal_denoiser_of_one_example_reproduces_it():
+    objective = DiffusionObjective(DiffusionConfig(**TINY))
+    batch = _batch(count=2)
+    example = batch["floor"] * 2 - 1
+    alpha_bar = objective.alpha_bar
+
+    def oracle(signal, time, condition):  # eps of the one-example data set
+        a = alpha_bar[torch.round(time * 1000).long()][:, None, None, None]
+        rows = example.repeat(signal.shape[0] // example.shape[0], 1, 1, 1)  # guided: 2 B
+        return (signal.double() - a.sqrt() * rows.double()) / (1 - a).sqrt()
+
+    noise = torch.randn(example.shape, generator=torch.Generator().manual_seed(3))
+    for steps in (1, 10):
+        signal = objective.sample(oracle, batch["observed_floor"], batch["unobserved"], noise,
+                                  steps=steps, guidance=2.0)
+        torch.testing.assert_close(signal, example, atol=1e-4, rtol=0)
+
+
+def test_flow_sampling_follows_the_gaussian_flow_and_ends_on_the_evidence():
+    objective = FlowMatchingObjective(FlowMatchingConfig(**TINY))
+    batch = _batch(count=2)
+    mean, std = 0.4, 0.5
+
+    def oracle(signal, time, condition):  # marginal velocity of N(0, 1) -> N(mean, std^2)
+        t = time.double()[:, None, None, None]
+        sigma = torch.sqrt((1 - t) ** 2 + (t * std) ** 2)
+        return (mean + (t * std**2 - (1 - t)) / sigma**2 * (signal.double() - t * mean)).float()
+
+    noise = torch.randn(batch["floor"].shape, generator=torch.Generator().manual_seed(4))
+    signal = objective.sample(oracle, batch["observed_floor"], batch["unobserved"], noise,
+                              steps=50, guidance=2.0)
+    free = batch["unobserved"] > 0.5
+    torch.testing.assert_close(signal[free], (mean + std * noise)[free], atol=1e-3, rtol=0)
+    assert torch.equal(signal[~free], (batch["observed_floor"] * 2 - 1)[~free])
+
+
+@pytest.mark.parametrize("objective_class,config_class", [
+    (FlowMatchingObjective, FlowMatchingConfig), (DiffusionObjective, DiffusionConfig),
+    (FMXAttnObjective, FMXAttnConfig)])
+def test_training_lowers_the_loss_and_validation_prediction_is_deterministic(
+        objective_class, config_class):
+    torch.manual_seed(0)
+    objective = objective_class(config_class(**TINY))
+    generator = objective.build_modules()["generator"]
+    optimizer = torch.optim.AdamW(generator.parameters(), lr=3e-3)
+    batch = _batch(count=8)
+
+    def fixed_loss() -> float:  # the same dropout, noise and times every time
+        torch.manual_seed(123)
+        with torch.no_grad():
+            return float(objective.loss(generator, batch))
+
+    before = fixed_loss()
+    torch.manual_seed(1)
+    for step in range(40):
+        objective.training_step({"generator": generator}, {"generator": optimizer}, batch, step)
+    assert fixed_loss() < 0.9 * before  # FM keeps a large irreducible part (~1 of 2)
+    generator.eval()
+    first = objective.predict(generator, batch["observed_floor"], batch["unobserved"])
+    again = objective.predict(generator, batch["observed_floor"], batch["unobserved"])
+    assert first.shape == batch["floor"].shape and torch.equal(first, again)
+    assert bool(((first >= 0) & (first <= 1)).all())
+    observed = batch["unobserved"] < 0.5
+    assert torch.equal(first[observed], batch["observed_floor"][observed])
+
+
+def test_xattn_config_turns_the_encoder_and_cross_attention_on():
+    config = FMXAttnConfig.cpu()
+    assert config.condition_encoder and config.cross_attention
+    assert not FlowMatchingConfig.cpu().condition_encoder
+    ablated = FMXAttnConfig.cpu(cross_attention=False)
+    assert ablated.condition_encoder and not ablated.cross_attention
+    assert DiffusionConfig.paper().timesteps == 1000
+    with pytest.raises(ValueError, match="condition_dropout"):
+        FlowMatchingConfig(condition_dropout=1.0)
