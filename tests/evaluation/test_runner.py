@@ -176,3 +176,24 @@ def test_packed_store_scores_like_the_release(release, tmp_path):
     assert _rows(tmp_path / "from_release") == _rows(tmp_path / "from_store")
     # Bernoulli(0.5) with K = 4: E[p (1 - p)] = (1 - 1/K) / 4 = 0.1875 on every cell.
     assert summary["stochastic"]["ID"]["var"][0] == pytest.approx(0.1875, abs=0.002)
+
+
+def test_every_scores_an_evenly_spread_subset_and_limit_cuts_it(release, tmp_path):
+    everything = _rows_of(release, tmp_path / "all", [])
+    ids = [row["obs_id"] for row in everything]
+    assert [row["obs_id"] for row in _rows_of(release, tmp_path / "e2", ["--every", "2"])] == (
+        ids[::2])
+    assert [row["obs_id"] for row in _rows_of(release, tmp_path / "e2l",
+                                              ["--every", "2", "--limit", "2"])] == ids[::2][:2]
+    assert json.loads((tmp_path / "e2" / "run.json").read_text())["every"] == 2
+    assert "every" not in json.loads((tmp_path / "all" / "run.json").read_text())
+    pred = tmp_path / "pred"
+    assert _run("predict", "--data", str(release), "--split", "all", "--method", "all_floor",
+                "--every", "3", "--out", str(pred)) == 0
+    assert sorted(p.stem for p in pred.glob("*.npz")) == sorted(ids[::3])
+
+
+def _rows_of(release: Path, out: Path, extra: list[str]) -> list[dict[str, str]]:
+    assert _run("evaluate", "--data", str(release), "--split", "all", "--method", "all_floor",
+                "--out", str(out), *extra) == 0
+    return _rows(out)

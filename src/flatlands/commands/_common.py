@@ -14,6 +14,8 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", default="test",
                         help="split to use: train, val, test, or 'all' (default: test)")
     parser.add_argument("--limit", type=int, default=None, help="only the first N observations")
+    parser.add_argument("--every", type=int, default=1, metavar="K",
+                        help="only every K-th observation: an evenly spread subset (default: 1)")
     parser.add_argument("--batch-size", type=int, default=16,
                         help="observations per batch (default: 16)")
     parser.add_argument("--ood-source", action="append", default=None, metavar="NAME",

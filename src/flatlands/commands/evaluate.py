@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if (args.method is None) == (args.predictions is None):
         parser.error("give exactly one of --method and --predictions")
     options = dict(split=split_value(args.split), batch_size=args.batch_size, limit=args.limit,
-                   ood_sources=ood_sources(args), skip_invalid=args.skip_invalid,
+                   every=args.every, ood_sources=ood_sources(args), skip_invalid=args.skip_invalid,
                    overwrite=args.overwrite, progress=not args.quiet)
     swept = [name for name in SWEEP_PARAMETERS if len(getattr(args, name) or ()) > 1]
     if len(swept) > 1:

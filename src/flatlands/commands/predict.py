@@ -36,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
         raise SystemExit(f"flatlands predict: {error}") from error
     counts = predict(
         args.data, source, args.out, split=split_value(args.split), batch_size=args.batch_size,
-        limit=args.limit, ood_sources=ood_sources(args), skip_invalid=args.skip_invalid,
+        limit=args.limit, every=args.every, ood_sources=ood_sources(args),
+        skip_invalid=args.skip_invalid,
         progress=not args.quiet,
     )
     print(f"wrote {counts['written']} predictions to {args.out} "

@@ -33,7 +33,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         f"four LaMa members (seeds {', '.join(map(str, ENSEMBLE_SEEDS))}) into RUN/member_SEED. "
         "For several GPUs: torchrun --nproc_per_node G --no-python flatlands train ...",
     )
-    parser.add_argument("--method", required=True, help="unet, pconv_unet, lama, lama_ensemble")
+    parser.add_argument("--method", required=True,
+                        help="unet, pconv_unet, lama, lama_ensemble, diffusion, flow_matching, "
+                        "fm_xattn")
     parser.add_argument("--data", required=True, help="release folder, zip or packed store")
     parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
                         help="cpu: 64 x 64, small widths, few thousand steps; paper: 256 x 256, "

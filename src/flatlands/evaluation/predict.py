@@ -9,6 +9,7 @@ from typing import Any
 from tqdm import tqdm
 
 from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.runner import subset_indices
 from flatlands.evaluation.sources import MethodSamples
 from flatlands.io.data import open_observations
 from flatlands.io.release import DEFAULT_OOD_SOURCES
@@ -23,6 +24,7 @@ def predict(
     split: str | None = "test",
     batch_size: int = 16,
     limit: int | None = None,
+    every: int = 1,
     ood_sources: Sequence[str] = DEFAULT_OOD_SOURCES,
     skip_invalid: bool = False,
     progress: bool = True,
@@ -37,6 +39,8 @@ def predict(
     """
     out = Path(out)
     info = {**source.describe(), "split": split}
+    if every != 1:
+        info["every"] = every
     previous = read_info(out) if out.exists() else {}
     if previous and previous != info:
         changed = sorted(k for k in info.keys() | previous.keys() if info.get(k) != previous.get(k))
@@ -46,12 +50,13 @@ def predict(
     write_info(out, info)
     observations = open_observations(data, split=split, ood_sources=tuple(ood_sources),
                                      skip_invalid=skip_invalid)
-    count = len(observations) if limit is None else min(limit, len(observations))
+    indices = subset_indices(len(observations), limit, every)
+    count = len(indices)
     written = existing = invalid = 0
     bar = tqdm(total=count, desc=f"predict {source.label}", unit="obs", disable=not progress)
     for start in range(0, count, batch_size):
         batch = []
-        for index in range(start, min(start + batch_size, count)):
+        for index in indices[start:start + batch_size]:
             if prediction_path(out, observations.entries[index].obs_id).exists():
                 existing += 1
                 continue

@@ -104,6 +104,15 @@ def _csv_value(value: Any) -> str:
     return str(value)
 
 
+def subset_indices(total: int, limit: int | None, every: int) -> list[int]:
+    """Positions scored: every ``every``-th of ``total``, then the first ``limit`` of those."""
+    if every < 1:
+        raise ValueError(f"every must be >= 1, got {every}")
+    if limit is not None and limit < 0:
+        raise ValueError(f"limit must be >= 0, got {limit}")
+    return list(range(0, total, every))[:limit]
+
+
 def evaluate(
     data: str | Path,
     source: SampleSource,
@@ -112,6 +121,7 @@ def evaluate(
     split: str | None = "test",
     batch_size: int = 16,
     limit: int | None = None,
+    every: int = 1,
     ood_sources: Sequence[str] = DEFAULT_OOD_SOURCES,
     skip_invalid: bool = False,
     overwrite: bool = False,
@@ -125,7 +135,8 @@ def evaluate(
         out: output folder (created).
         split: which split to score (``None``: every observation).
         batch_size: observations per batch (also the resumption unit).
-        limit: score only the first ``limit`` observations.
+        limit: score only the first ``limit`` observations (of the ``every`` subset).
+        every: score every ``every``-th observation (an evenly spread subset; 1 = all).
         ood_sources: source names marked out-of-distribution.
         skip_invalid: skip (and count) invalid observations instead of stopping.
         overwrite: discard an earlier run in ``out`` instead of resuming it.
@@ -137,12 +148,15 @@ def evaluate(
     observations = open_observations(
         data, split=split, ood_sources=tuple(ood_sources), skip_invalid=skip_invalid
     )
-    count = len(observations) if limit is None else min(limit, len(observations))
+    indices = subset_indices(len(observations), limit, every)
+    count = len(indices)
     if count == 0:
         raise FlatLandsDataError(data, f"no observations to evaluate (split {split!r})")
     settings = {"data": str(Path(data).resolve()), "split": split, "limit": limit,
                 "batch_size": batch_size, "ood_sources": list(ood_sources),
                 "skip_invalid": skip_invalid, **source.describe()}
+    if every != 1:  # recorded only when used, so earlier run.json files still match
+        settings["every"] = every
     out.mkdir(parents=True, exist_ok=True)
     _check_run(out, settings, overwrite)
 
@@ -157,7 +171,7 @@ def evaluate(
             batch_records, batch_skipped = saved["records"], saved["skipped"]
         else:
             batch, batch_skipped = [], []
-            for index in range(start, min(start + batch_size, count)):
+            for index in indices[start:start + batch_size]:
                 try:
                     batch.append(observations[index])
                 except FlatLandsDataError as error:
