@@ -9,15 +9,16 @@ the same observations; both draw the same samples (checked). Models come from
 the ``cpu`` preset (speed does not depend on the weights).
 
 **quality** — with ``--runs`` and ``--data``: MES and best-of-K IoU (IoU_b) against the
-sampler steps (``--steps 5 10 25 50``) on the first ``--limit`` observations of the test
-split, through :func:`flatlands.evaluation.sweep.sweep` (one resumable evaluation per step
-count under ``--out``), and a figure ``OUT/steps_quality.png``.
+sampler steps (``--steps 5 10 25 50``) on the test split (``--every K``: every K-th
+observation; ``--limit N``: the first N), through :func:`flatlands.evaluation.sweep.sweep`
+(one resumable evaluation per step count under ``--out``), and a figure
+``OUT/steps_quality.png``.
 
 Run::
 
     python benchmarks/bench_sampling.py latency [--runs /work/runs] [--observations 4]
     python benchmarks/bench_sampling.py quality --runs /work/runs --data STORE \\
-        --limit 200 --out /work/evals/steps
+        --every 7 --out evals/steps
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def latency(args: argparse.Namespace) -> None:
     observed_floor, unobserved = evidence(args.observations)
     print(f"K = {args.samples}, {args.observations} observations, torch threads "
           f"{torch.get_num_threads()}, weights: {args.runs or 'random cpu preset'}")
-    print(f"{'method':<14} {'steps':>5} {'NFE':>4} {'batched ms/obs':>15} "
+    print(f"{'method':<14} {'steps':>5} {'NFE':>4} {'NFE x K':>7} {'batched ms/obs':>15} "
           f"{'sequential ms/obs':>18} {'speed-up':>9} {'max |diff|':>10}")
     with tempfile.TemporaryDirectory() as scratch:
         for name in args.methods:
@@ -95,8 +96,16 @@ def latency(args: argparse.Namespace) -> None:
             fast, fast_out = time_predict(batched, observed_floor, unobserved, args.samples)
             slow, slow_out = time_predict(sequential, observed_floor, unobserved, args.samples)
             difference = float(np.abs(fast_out - slow_out).max())
-            print(f"{name:<14} {batched.steps:>5} {batched.nfe:>4} {fast * 1e3:>15.0f} "
+            print(f"{name:<14} {batched.steps:>5} {batched.nfe:>4} "
+                  f"{batched.nfe * args.samples:>7} {fast * 1e3:>15.0f} "
                   f"{slow * 1e3:>18.0f} {slow / fast:>8.2f}x {difference:>10.1e}")
+
+
+def _overall(summary: dict, metric: str) -> float:
+    """Mean of ``metric`` over ID and OOD together (weighted by their sizes)."""
+    parts = [(summary["stochastic"][group]["n"], summary["stochastic"][group][metric][0])
+             for group in ("ID", "OOD") if summary["stochastic"][group]["n"]]
+    return sum(n * value for n, value in parts) / sum(n for n, _ in parts)
 
 
 def quality(args: argparse.Namespace) -> None:
@@ -113,14 +122,16 @@ def quality(args: argparse.Namespace) -> None:
     for name in args.methods:
         rows = sweep(args.data, name, str(args.runs / name), "steps", args.steps,
                      args.out / name, samples=args.samples, seed=0, split="test",
-                     limit=args.limit, batch_size=args.batch_size, progress=True)
+                     limit=args.limit, every=args.every, batch_size=args.batch_size,
+                     progress=True)
         results[name] = rows
         print((args.out / name / "sweep.md").read_text())
     figure, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     for name, rows in results.items():
         steps = [row["value"] for row in rows]
         for axis, metric in zip(axes, ("mes", "iou_best"), strict=True):
-            values = [row["summary"]["stochastic"]["ID"][metric][0] for row in rows]
+            # every observation of the split: ID and OOD weighted by their counts
+            values = [_overall(row["summary"], metric) for row in rows]
             axis.plot(steps, values, marker="o", label=name)
     for axis, title in zip(axes, ("MES (lower is better)", "IoU_b, best of K (higher is "
                                   "better)"), strict=True):
@@ -130,8 +141,9 @@ def quality(args: argparse.Namespace) -> None:
         axis.set_title(title, fontsize=10)
         axis.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    figure.suptitle(f"Sample quality vs steps (K = {args.samples}, first {args.limit} test "
-                    f"observations, ID)", fontsize=10)
+    count = next(iter(results.values()))[0]["summary"]["n"]
+    figure.suptitle(f"Sample quality vs sampler steps (K = {args.samples}, {count} test "
+                    f"observations)", fontsize=10)
     figure.tight_layout()
     path = args.out / "steps_quality.png"
     figure.savefig(path, dpi=120)
@@ -147,7 +159,8 @@ def main() -> None:
     parser.add_argument("--observations", type=int, default=4, help="latency: observations")
     parser.add_argument("--threads", type=int, default=None, help="torch threads")
     parser.add_argument("--data", default=None, help="quality: data set (test split)")
-    parser.add_argument("--limit", type=int, default=200, help="quality: observations")
+    parser.add_argument("--limit", type=int, default=None, help="quality: first N observations")
+    parser.add_argument("--every", type=int, default=1, help="quality: every K-th observation")
     parser.add_argument("--batch-size", type=int, default=16, help="quality: batch")
     parser.add_argument("--steps", type=int, nargs="+", default=[5, 10, 25, 50])
     parser.add_argument("--out", type=Path, default=None, help="quality: output folder")

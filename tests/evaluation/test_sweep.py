@@ -68,12 +68,12 @@ def test_sampler_options_are_recorded_and_refused_for_methods_without_a_sampler(
                  "flow_matching", "--checkpoint", str(run_folder), "--samples", "2",
                  "--steps", "3", "--out", str(out), "--quiet"]) == 0
     run = json.loads((out / "run.json").read_text())
-    assert run["steps"] == 3 and run["guidance"] == 2.0
+    assert run["steps"] == 3 and run["guidance"] == 2.0 and run["nfe"] == 6
     # resuming with another step count is refused, naming the setting
     assert main(["evaluate", "--data", str(release), "--split", "all", "--method",
                  "flow_matching", "--checkpoint", str(run_folder), "--samples", "2",
                  "--steps", "4", "--out", str(out), "--quiet"]) != 0
-    assert "other settings (steps)" in capsys.readouterr().err
+    assert "other settings (nfe, steps)" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["evaluate", "--data", str(release), "--method", "all_floor", "--guidance", "2",
               "--out", str(tmp_path / "x"), "--quiet"])

@@ -105,7 +105,7 @@ def test_nfe_is_counted_per_sample(folders, name, steps, per_step):
 
 def test_defaults_are_the_papers_sampler_settings(folders):
     assert create_method("diffusion", folders["diffusion"], device="cpu").settings() == {
-        "steps": 50, "guidance": 2.0}
+        "steps": 50, "guidance": 2.0, "nfe": 50}
     assert create_method("flow_matching", folders["flow_matching"], device="cpu").steps == 50
     assert create_method("fm_xattn", folders["fm_xattn"], device="cpu").steps == 25
     with pytest.raises(ValueError, match="guidance"):

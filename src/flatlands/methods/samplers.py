@@ -97,8 +97,8 @@ class SamplerMethod(LearnedMethod):
         self.stats = SamplingStats()
 
     def settings(self) -> dict[str, Any]:
-        """The sampler settings that determine the samples."""
-        return {"steps": self.steps, "guidance": self.guidance}
+        """The sampler settings that determine the samples, and the NFE they cost."""
+        return {"steps": self.steps, "guidance": self.guidance, "nfe": self.nfe}
 
     @property
     def nfe(self) -> int:
