@@ -170,5 +170,7 @@ def test_xattn_config_turns_the_encoder_and_cross_attention_on():
     ablated = FMXAttnConfig.cpu(cross_attention=False)
     assert ablated.condition_encoder and not ablated.cross_attention
     assert DiffusionConfig.paper().timesteps == 1000
+    paper = FMXAttnConfig.paper()  # levels 256, 128, 64, 32: cross-attention at 64 and 32
+    assert [256 // 2**level for level in paper.cross_attention_levels] == [64, 32]
     with pytest.raises(ValueError, match="condition_dropout"):
         FlowMatchingConfig(condition_dropout=1.0)
