@@ -133,3 +133,18 @@ def test_heun_clamping_puts_observed_cells_on_the_path_of_their_own_noise():
         torch.testing.assert_close(signal[~observed], start[~observed])
     assert torch.equal(result[observed], evidence[observed])
     assert [time for _, time in stages] == pytest.approx([0, .25, .25, .5, .5, .75, .75, 1.0])
+
+
+def test_a_clipped_x0_carries_its_own_noise_into_the_next_step():
+    alpha_bar = torch.tensor([0.9, 0.5, 0.2], dtype=torch.float64)
+    seen: list[float] = []
+
+    def constant(signal, time):
+        seen.append(float(signal))
+        return torch.full_like(signal, -2.0)
+
+    ddim_sample(constant, torch.tensor([[[[0.3]]]]), alpha_bar, torch.tensor([2, 1]))
+    # x0 = (0.3 + sqrt(.8) 2) / sqrt(.2) = 4.67 -> clipped to 1; its noise
+    # eps' = (0.3 - sqrt(.2)) / sqrt(.8); x' = sqrt(.5) 1 + sqrt(.5) eps'
+    noise = (0.3 - math.sqrt(0.2)) / math.sqrt(0.8)
+    assert seen[1] == pytest.approx(math.sqrt(0.5) * (1 + noise), abs=1e-6)

@@ -19,6 +19,7 @@ from flatlands.frontend.bev import (
     valid_region,
 )
 from flatlands.frontend.depth_io import load_depth, load_rgb
+from flatlands.frontend.depth_model import DepthEstimate, DepthProEstimator
 from flatlands.frontend.geometry import (
     FloorFrame,
     Plane,
@@ -30,21 +31,33 @@ from flatlands.frontend.geometry import (
     voxel_downsample,
 )
 from flatlands.frontend.intrinsics import Intrinsics
+from flatlands.frontend.segmentation import (
+    GeometricFloorConfig,
+    SegFormerFloorSegmenter,
+    floor_class_ids,
+    geometric_floor_mask,
+)
 from flatlands.frontend.validity import FrameChecks, FrontEndError, check_frame
 
 __all__ = [
     "BEVConfig",
     "BEVObservation",
+    "DepthEstimate",
+    "DepthProEstimator",
     "FloorFrame",
     "FrameChecks",
     "FrontEndError",
+    "GeometricFloorConfig",
     "Intrinsics",
     "Plane",
+    "SegFormerFloorSegmenter",
     "align_to_floor",
     "backproject",
     "check_frame",
     "fit_plane_ransac",
+    "floor_class_ids",
     "floor_frame_to_cells",
+    "geometric_floor_mask",
     "load_depth",
     "load_rgb",
     "rasterise",

@@ -3,7 +3,8 @@
 For consecutive times ``t > t'`` with signal fractions ``a``, ``a'``::
 
     x0_hat = (x_t - sqrt(1 - a) eps(x_t, t)) / sqrt(a)      (clipped to [-1, 1])
-    x_t'   = sqrt(a') x0_hat + sqrt(1 - a') eps(x_t, t)
+    eps'   = (x_t - sqrt(a) x0_hat) / sqrt(1 - a)            (the noise of the clipped x0_hat)
+    x_t'   = sqrt(a') x0_hat + sqrt(1 - a') eps'
 
 and after the last time ``a' = 1``: the result is x0_hat.
 """
@@ -58,6 +59,9 @@ def ddim_sample(
         denoised = (signal - (1 - current).sqrt() * epsilon) / current.sqrt()
         if clip_denoised:
             denoised = denoised.clamp(-1.0, 1.0)
+            # the noise consistent with the clipped x0 (as in Nichol & Dhariwal's DDIM): the
+            # raw eps would re-inject the error that clipping removed
+            epsilon = (signal - current.sqrt() * denoised) / (1 - current).sqrt()
         signal = following.sqrt() * denoised + (1 - following).sqrt() * epsilon
         if clamp is not None:
             signal = clamp.diffusion(signal, following)
