@@ -9,7 +9,6 @@ plane), so these tests always run.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -20,7 +19,6 @@ import yaml
 from PIL import Image
 
 from flatlands.cli import main
-from flatlands.frontend import pipeline
 from flatlands.frontend.intrinsics import Intrinsics
 from flatlands.frontend.pipeline import observe_frame
 
@@ -54,24 +52,7 @@ def render() -> np.ndarray:
     return np.where(t <= MAX_RANGE_M, t, 0.0).reshape(rows.shape).astype(np.float32)
 
 
-def analytic_floor_mask(depth: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
-    """Pixels whose 3-D point lies within 1 cm of the true floor plane."""
-    rows, cols = np.mgrid[0:intrinsics.height, 0:intrinsics.width]
-    points = np.stack([(cols - intrinsics.cx) * depth / intrinsics.fx,
-                       (rows - intrinsics.cy) * depth / intrinsics.fy, depth], axis=-1)
-    return (depth > 0) & (np.abs(points @ TRUE_UP + HEIGHT_M) < 0.01)
-
-
 DEPTH = render()
-
-
-@pytest.fixture(autouse=True)
-def geometric_floor(monkeypatch):
-    """The analytic floor mask while segmentation.py does not exist yet."""
-    if importlib.util.find_spec("flatlands.frontend.segmentation") is None:
-        monkeypatch.setattr(pipeline, "segment_floor",
-                            lambda rgb, depth, intrinsics, *args, **kwargs:
-                            analytic_floor_mask(depth, intrinsics))
 
 
 def save_frame(folder: Path, stem: str = "frame", depth: np.ndarray = DEPTH,

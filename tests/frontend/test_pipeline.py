@@ -8,7 +8,6 @@ analytic one: the pixels whose ray hits the floor.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import sys
@@ -21,7 +20,6 @@ import pytest
 from flatlands.frontend import pipeline
 from flatlands.frontend.bev import BEVConfig
 from flatlands.frontend.depth_io import load_depth
-from flatlands.frontend.geometry import IMAGE_UP, backproject, fit_plane_ransac, voxel_downsample
 from flatlands.frontend.intrinsics import Intrinsics
 from flatlands.frontend.pipeline import STAGES, FrontEndConfig, observe_frame
 from flatlands.frontend.validity import FrameChecks, FrontEndError
@@ -32,7 +30,6 @@ BOX_LO = np.array([-0.3, 2.2, 0.0])  # 0.6 x 0.6 x 0.7 m, centred 2.5 m ahead
 BOX_HI = np.array([0.3, 2.8, 0.7])
 MAX_RANGE_M = 12.0
 NYU = Path("/work/shared/data/rgbd/nyu")
-HAVE_SEGMENTATION = importlib.util.find_spec("flatlands.frontend.segmentation") is not None
 
 
 # ---------------------------------------------------------------- the ray caster
@@ -256,28 +253,11 @@ def test_inconsistent_inputs_are_value_errors(analytic_floor):
 
 
 # ------------------------------------------------------------------ real frames
-def reference_floor_mask(depth: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
-    """Stand-in for the geometric segmenter when segmentation.py is absent: the pixels
-    within 5 cm of the dominant roughly-horizontal plane (a plane below the camera)."""
-    points, (rows, cols) = backproject(depth, intrinsics, return_pixels=True)
-    below = points[points[:, 1] > 0]  # below the optical axis: skips a ceiling
-    plane, _ = fit_plane_ransac(voxel_downsample(below, 0.05), trials=500,
-                                normal_prior=IMAGE_UP, max_angle_deg=30.0)
-    mask = np.zeros(depth.shape, dtype=bool)
-    near = np.abs(plane.signed_distance(points)) < 0.05
-    mask[rows[near], cols[near]] = True
-    return mask
-
-
 @pytest.mark.skipif(not NYU.is_dir(), reason=f"NYU sample frames not found at {NYU}")
-def test_real_nyu_frames_pass_the_filter(monkeypatch):
+def test_real_nyu_frames_pass_the_filter():
     from flatlands.frontend.depth_io import load_rgb
 
     cameras = json.loads((NYU / "cameras.json").read_text())
-    if not HAVE_SEGMENTATION:
-        monkeypatch.setattr(pipeline, "segment_floor",
-                            lambda rgb, depth, intrinsics, *args: reference_floor_mask(
-                                depth, intrinsics))
     for camera in cameras["frames"]:
         rgb = load_rgb(NYU / camera["rgb"])
         intrinsics = Intrinsics(**{key: camera[key] for key in ("fx", "fy", "cx", "cy",
