@@ -11,7 +11,7 @@ from flatlands import __version__
 from flatlands.errors import FlatLandsDataError
 
 SUBCOMMANDS: tuple[str, ...] = (
-    "methods", "validate", "pack", "build", "predict", "evaluate", "train", "complete",
+    "methods", "validate", "pack", "build", "predict", "evaluate", "train", "complete", "e2e",
 )
 """Modules of ``flatlands.commands``; each defines ``register(subparsers)``."""
 

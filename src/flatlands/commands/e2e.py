@@ -1,0 +1,89 @@
+"""``flatlands e2e``: the front end's end-to-end evaluation on rendered scenes (Table S1)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from flatlands.build.plan import SOURCE_KINDS
+from flatlands.build.runner import BuildConfig
+from flatlands.evaluation.end_to_end import (
+    DEFAULT_PER_SCENE,
+    FLOOR_SOURCES,
+    MARKDOWN_FILE,
+    EndToEndConfig,
+    MethodSpec,
+    format_stat,
+    run_end_to_end,
+)
+from flatlands.synthesis.config import SynthesisConfig
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "e2e", help="end-to-end evaluation of the front end on rendered scenes",
+        description="Make the scenes and observations `flatlands build` would make, render "
+        "each observation's view (metric depth and floor labels), run the RGB-D front end on "
+        "the rendering, and compare its evidence (F_obs, U) with the pipeline's. Each method "
+        "then completes the front end's evidence (scored against F* on U_frontend & V) and "
+        "the pipeline's (the normal protocol). Writes OUT/end_to_end.md, "
+        "OUT/end_to_end.json and OUT/per_observation.csv.",
+    )
+    parser.add_argument("--from", dest="kind", required=True, choices=SOURCE_KINDS,
+                        help="scene source (as flatlands build)")
+    parser.add_argument("path", nargs="?", default=None,
+                        help="input file or folder; not for procedural")
+    parser.add_argument("--scenes", type=int, default=0, help="procedural: number of scenes")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="build seed, also the methods' run seed (default: 0)")
+    parser.add_argument("--per-scene", type=int, default=DEFAULT_PER_SCENE,
+                        help="accepted camera poses per scene; the kept observations are "
+                        f"at most this many (default: {DEFAULT_PER_SCENE})")
+    parser.add_argument("--max-attempts", type=int, default=None,
+                        help="camera poses tried per scene at most (default: 500)")
+    parser.add_argument("--axis-transform", choices=("identity", "swap_yz", "flip_z"),
+                        default=None, help="mesh / point cloud axis transform")
+    parser.add_argument("--resolution", type=float, default=None,
+                        help="scene raster resolution in metres per cell")
+    parser.add_argument("--methods", nargs="+", required=True, metavar="NAME[=CHECKPOINT]",
+                        help="methods to score (a learned one with its model folder)")
+    parser.add_argument("--samples", "-K", type=int, default=1,
+                        help="samples K per observation (default: 1)")
+    parser.add_argument("--floor", choices=FLOOR_SOURCES, default="labels",
+                        help="floor pixels from the rendered labels (a perfect segmenter, "
+                        "default) or the front end's geometric segmenter")
+    parser.add_argument("--batch-size", type=int, default=16,
+                        help="observations per method call (default: 16)")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run, _parser=parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    parser: argparse.ArgumentParser = args._parser
+    if args.per_scene < 1 or args.samples < 1 or args.batch_size < 1:
+        parser.error("--per-scene, --samples and --batch-size must be >= 1")
+    options = {}
+    if args.axis_transform is not None:
+        options["axis_transform"] = args.axis_transform
+    if args.resolution is not None:
+        options["resolution_m"] = args.resolution
+    synthesis = {"per_scene": args.per_scene}
+    if args.max_attempts is not None:
+        synthesis["max_attempts"] = args.max_attempts
+    try:
+        methods = tuple(MethodSpec.parse(text) for text in args.methods)
+    except ValueError as error:
+        parser.error(str(error))
+    build = BuildConfig(kind=args.kind, path=args.path, scenes=args.scenes, seed=args.seed,
+                        source_options=options,
+                        synthesis=dataclasses.replace(SynthesisConfig(), **synthesis))
+    config = EndToEndConfig(build=build, methods=methods, samples=args.samples,
+                            floor=args.floor, batch_size=args.batch_size)
+    summary = run_end_to_end(config, args.out, progress=not args.quiet)
+    counts, agreement = summary["counts"], summary["agreement"]
+    print(f"{counts['accepted']} of {counts['observations']} observations accepted by the "
+          f"front end ({counts['rejected']} rejected) from {counts['scenes']} scenes; "
+          f"IoU of F_obs {format_stat(agreement['iou_observed_floor'])}, of the footprint "
+          f"{format_stat(agreement['iou_footprint'])}; tables in {args.out}/{MARKDOWN_FILE}")
+    return 0
