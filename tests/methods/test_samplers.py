@@ -119,3 +119,43 @@ def test_noise_comes_from_the_observation_seed_alone():
     assert noise.shape == (2, 3, 1, 8, 8)
     expected = torch.randn((3, 1, 8, 8), generator=torch.Generator().manual_seed(6))
     assert torch.equal(noise[1], expected)
+
+
+def test_train_then_evaluate_a_sampler_from_the_command_line(tmp_path, capsys):
+    import json
+
+    from flatlands.cli import main
+    from flatlands.io.release import write_release
+    from flatlands.observation import Observation
+
+    rng = np.random.default_rng(3)
+
+    def observation(obs_id: str, split: str) -> Observation:
+        floor = np.zeros((256, 256), dtype=bool)
+        top, left = rng.integers(0, 64, 2)
+        floor[top:top + 180, left:left + 170] = True
+        seen = np.zeros((256, 256), dtype=bool)
+        seen[140:, 60:200] = True
+        valid = np.ones((256, 256), dtype=bool)
+        return Observation(obs_id=obs_id, floor=floor, valid=valid,
+                           observed_floor=floor & seen, unobserved=valid & ~seen, split=split,
+                           source="ScanNet")
+
+    data = tmp_path / "release"
+    write_release([observation(f"tr{i}", "train") for i in range(4)]
+                  + [observation(f"va{i}", "val") for i in range(2)]
+                  + [observation(f"te{i}", "test") for i in range(2)], data)
+    run = tmp_path / "fm_run"
+    tiny = [f"{key}={json.dumps(value)}" for key, value in TINY.items()]
+    assert main(["train", "--method", "fm_xattn", "--data", str(data), "--preset", "cpu",
+                 "--out", str(run), "--steps", "3", "--batch-size", "2", "--resolution", "32",
+                 "--val-every", "3", "--workers", "0", "--device", "cpu", "--quiet",
+                 *[arg for item in tiny for arg in ("--model", item)]]) == 0
+    saved = json.loads((run / "best" / "config.json").read_text())
+    assert saved["model"]["ema_decay"] == 0.999 and saved["model"]["cross_attention"]
+    out = tmp_path / "evaluation"
+    assert main(["evaluate", "--data", str(data), "--method", "fm_xattn", "--checkpoint",
+                 str(run), "-K", "2", "--steps", "2", "--out", str(out), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n"] == 2 and summary["samples"] == 2 and summary["settings"]["nfe"] == 4
+    capsys.readouterr()

@@ -174,3 +174,30 @@ def test_xattn_config_turns_the_encoder_and_cross_attention_on():
     assert [256 // 2**level for level in paper.cross_attention_levels] == [64, 32]
     with pytest.raises(ValueError, match="condition_dropout"):
         FlowMatchingConfig(condition_dropout=1.0)
+
+
+def test_ema_is_the_sampling_network_and_follows_the_warmed_up_average(tmp_path):
+    assert FlowMatchingConfig().ema_decay == 0.0  # old run configs load without an average
+    assert FlowMatchingConfig.cpu().ema_decay == 0.999 == DiffusionConfig.paper().ema_decay
+    torch.manual_seed(0)
+    objective = FlowMatchingObjective(FlowMatchingConfig(**TINY, ema_decay=0.5))
+    modules = objective.build_modules()
+    average, online = modules["generator"], modules["online"]
+    assert objective.optimizer_modules() == {"generator": ["online"]}
+    assert not any(p.requires_grad for p in average.parameters())
+    start = [p.detach().clone() for p in average.parameters()]
+    for p, q in zip(start, online.parameters(), strict=True):
+        assert torch.equal(p, q)
+    optimizer = torch.optim.AdamW(online.parameters(), lr=1e-2)
+    objective.training_step(modules, {"generator": optimizer}, _batch(count=4), step=0)
+    decay = objective.ema_decay_at(0)
+    assert decay == pytest.approx(0.1)  # min(0.5, 1 / 10)
+    for a, s, o in zip(average.parameters(), start, online.parameters(), strict=True):
+        torch.testing.assert_close(a, decay * s + (1 - decay) * o.detach())
+    assert objective.ema_decay_at(1000) == 0.5
+    from flatlands.training.checkpoint import load_model, save_model
+
+    save_model(tmp_path / "m", objective, modules, resolution=16)
+    loaded = load_model(tmp_path / "m")
+    for a, b in zip(loaded.generator.parameters(), average.parameters(), strict=True):
+        assert torch.equal(a, b)  # the average is what samples

@@ -20,6 +20,7 @@ after every step or solver stage (:mod:`flatlands.sampling.clamping`).
 
 from __future__ import annotations
 
+import copy
 from abc import abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -46,16 +47,34 @@ VALIDATION_NOISE_SEED = 0
 """Validation draws its single sample from this fixed noise, so scores compare across steps."""
 
 
+EMA_DECAY = 0.999
+"""Decay of the weights' exponential moving average in the presets."""
+
+
 @dataclass(frozen=True)
 class FlowMatchingConfig(DenoiserUNetConfig):
-    """The network config plus the recipe's ``condition_dropout`` (p of a zeroed condition)."""
+    """The network config plus the recipe's ``condition_dropout`` (p of a zeroed condition)
+    and ``ema_decay``: > 0 keeps an exponential moving average of the weights, which is the
+    network that validates, is saved as ``generator`` and samples (0 = none; the presets use
+    :data:`EMA_DECAY`)."""
 
     condition_dropout: float = 0.1
+    ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if not 0.0 <= self.condition_dropout < 1.0:
             raise ValueError(f"condition_dropout must be in [0, 1), got {self.condition_dropout}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
+
+    @classmethod
+    def paper(cls, **overrides):
+        return super().paper(**{"ema_decay": EMA_DECAY, **overrides})
+
+    @classmethod
+    def cpu(cls, **overrides):
+        return super().cpu(**{"ema_decay": EMA_DECAY, **overrides})
 
 
 @dataclass(frozen=True)
@@ -101,7 +120,31 @@ class GenerativeObjective(Objective):
     """Solver function evaluations per step (DDIM 1, Heun 2)."""
 
     def build_modules(self) -> dict[str, nn.Module]:
-        return {"generator": DenoiserUNet(self.model_config)}
+        """``generator`` (the network that samples); with EMA also ``online`` (the trained
+        weights), the generator then being their moving average (no gradients)."""
+        network = DenoiserUNet(self.model_config)
+        if not self.model_config.ema_decay:
+            return {"generator": network}
+        average = copy.deepcopy(network).requires_grad_(False)
+        return {"generator": average, "online": network}
+
+    def optimizer_modules(self) -> dict[str, list[str]]:
+        return {"generator": ["online" if self.model_config.ema_decay else "generator"]}
+
+    def ema_decay_at(self, step: int) -> float:
+        """The EMA decay after optimisation step ``step`` (0-based), warmed up as
+        ``min(decay, (1 + step) / (10 + step))`` so early averages forget the initialisation."""
+        return min(self.model_config.ema_decay, (1 + step) / (10 + step))
+
+    @torch.no_grad()
+    def update_average(self, average: nn.Module, online: nn.Module, step: int) -> None:
+        """``average <- d average + (1 - d) online`` for parameters; buffers copied."""
+        decay = self.ema_decay_at(step)
+        online = getattr(online, "module", online)  # DDP-wrapped
+        for target, source in zip(average.parameters(), online.parameters(), strict=True):
+            target.mul_(decay).add_(source.detach(), alpha=1 - decay)
+        for target, source in zip(average.buffers(), online.buffers(), strict=True):
+            target.copy_(source)
 
     @abstractmethod
     def training_pair(self, clean: Tensor, noise: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -135,11 +178,15 @@ class GenerativeObjective(Objective):
 
         Returns ``{"loss": masked MSE before the step}``.
         """
-        generator, optimizer = modules["generator"], optimizers["generator"]
-        loss = self.loss(generator, batch)
+        ema = bool(self.model_config.ema_decay)
+        trained = modules["online"] if ema else modules["generator"]
+        optimizer = optimizers["generator"]
+        loss = self.loss(trained, batch)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
+        if ema:
+            self.update_average(modules["generator"], trained, step)
         return {"loss": float(loss.detach())}
 
     def loss(self, generator: nn.Module, batch: dict[str, Tensor]) -> Tensor:
