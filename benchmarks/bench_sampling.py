@@ -136,6 +136,7 @@ def quality(args: argparse.Namespace) -> None:
     for axis, title in zip(axes, ("MES (lower is better)", "IoU_b, best of K (higher is "
                                   "better)"), strict=True):
         axis.set_xscale("log")
+        axis.minorticks_off()  # log-scale minor labels would clutter the step ticks
         axis.set_xticks(args.steps, [str(step) for step in args.steps])
         axis.set_xlabel("sampler steps")
         axis.set_title(title, fontsize=10)
