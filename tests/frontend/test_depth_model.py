@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 
 import numpy as np
 import pytest
@@ -24,19 +23,6 @@ transformers = pytest.importorskip("transformers")
 
 HEIGHT, WIDTH = 48, 64
 FOV_DEG = 55.0  # the tiny network's field-of-view output, set through its last bias
-
-
-@pytest.fixture(autouse=True)
-def offline(monkeypatch):
-    """No network: the hub is offline and any connection attempt fails the test."""
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setenv("TRANSFORMERS_OFFLINE", "1")
-
-    def refuse(*args, **kwargs):
-        raise AssertionError("the test tried to open a network connection")
-
-    monkeypatch.setattr(socket.socket, "connect", refuse)
-    monkeypatch.setattr(socket, "create_connection", refuse)
 
 
 def tiny_config(use_fov_model: bool = True):

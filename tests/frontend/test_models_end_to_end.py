@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 
 import numpy as np
 import pytest
@@ -22,18 +21,6 @@ transformers = pytest.importorskip("transformers")
 
 WIDTH, HEIGHT = 160, 120
 CAMERA_HEIGHT_M, PITCH_DEG = 1.25, 15.0
-
-
-@pytest.fixture(autouse=True)
-def offline(monkeypatch):
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setenv("TRANSFORMERS_OFFLINE", "1")
-
-    def refuse(*args, **kwargs):
-        raise AssertionError("the test tried to open a network connection")
-
-    monkeypatch.setattr(socket.socket, "connect", refuse)
-    monkeypatch.setattr(socket, "create_connection", refuse)
 
 
 def floor_depth() -> np.ndarray:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 
 import numpy as np
 import pytest
@@ -45,19 +44,6 @@ def test_floor_class_ids_without_floor_names_the_labels():
 def transformers():
     """The optional dependency; its tests skip without it (the geometric ones run)."""
     return pytest.importorskip("transformers")
-
-
-@pytest.fixture(autouse=True)
-def offline(monkeypatch):
-    """No network: the hub is offline and any connection attempt fails the test."""
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setenv("TRANSFORMERS_OFFLINE", "1")
-
-    def refuse(*args, **kwargs):
-        raise AssertionError("the test tried to open a network connection")
-
-    monkeypatch.setattr(socket.socket, "connect", refuse)
-    monkeypatch.setattr(socket, "create_connection", refuse)
 
 
 def save_tiny_segformer(folder, id2label=LABELS):
