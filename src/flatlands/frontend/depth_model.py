@@ -26,8 +26,10 @@ import torch
 from flatlands.errors import FlatLandsDataError
 from flatlands.frontend.image_ops import (
     Preprocessing,
+    load_pretrained,
     model_folder,
     normalize,
+    read_model_config,
     read_preprocessing,
     resize,
     to_tensor,
@@ -110,27 +112,8 @@ class DepthProEstimator:
                 kind of model, or cannot be loaded.
         """
         path = model_folder(folder, "Depth Pro")
-        try:
-            from transformers import AutoConfig, DepthProForDepthEstimation
-        except ImportError as error:
-            raise ImportError(
-                "Depth Pro needs transformers: pip install 'flatlands[frontend]'"
-            ) from error
-        try:
-            config = AutoConfig.from_pretrained(path, local_files_only=True)
-        except (OSError, ValueError) as error:
-            raise FlatLandsDataError(path, f"cannot read the model config ({error})") from error
-        if config.model_type != "depth_pro":
-            raise FlatLandsDataError(
-                path, f"no Depth Pro model (config.json + model.safetensors): config.json is "
-                f"for a '{config.model_type}' model"
-            )
-        try:
-            model = DepthProForDepthEstimation.from_pretrained(
-                path, config=config, local_files_only=True
-            )
-        except (OSError, ValueError, RuntimeError) as error:
-            raise FlatLandsDataError(path, f"cannot load the Depth Pro model ({error})") from error
+        config = read_model_config(path, "depth_pro", "Depth Pro")
+        model = load_pretrained(path, "DepthProForDepthEstimation", config, "Depth Pro")
         default = Preprocessing(depth_pro_input_size(config), DEPTH_PRO_MEAN, DEPTH_PRO_STD)
         return cls(model.to(device), read_preprocessing(path, default), path, device)
 

@@ -166,3 +166,48 @@ def read_preprocessing(folder: Path, default: Preprocessing) -> Preprocessing:
         std=_three(settings["image_std"], "image_std", path)
         if "image_std" in settings else default.std,
     )
+
+
+def _transformers(model_name: str):
+    try:
+        import transformers
+    except ImportError as error:
+        raise ImportError(
+            f"{model_name} needs transformers: pip install 'flatlands[frontend]'"
+        ) from error
+    return transformers
+
+
+def read_model_config(path: Path, model_type: str, model_name: str):
+    """The ``transformers`` config in ``path`` (local files only), which must be of
+    ``model_type``.
+
+    Raises:
+        FlatLandsDataError: naming the folder, when the config is unreadable or of another
+            model type.
+    """
+    transformers = _transformers(model_name)
+    try:
+        config = transformers.AutoConfig.from_pretrained(path, local_files_only=True)
+    except (OSError, ValueError) as error:
+        raise FlatLandsDataError(path, f"cannot read the model config ({error})") from error
+    if config.model_type != model_type:
+        raise FlatLandsDataError(
+            path, f"no {model_name} model (config.json + model.safetensors): config.json is "
+            f"for a '{config.model_type}' model"
+        )
+    return config
+
+
+def load_pretrained(path: Path, class_name: str, config, model_name: str):
+    """``transformers.<class_name>.from_pretrained(path)`` offline, in eval mode.
+
+    Raises:
+        FlatLandsDataError: naming the folder, when the weights cannot be loaded.
+    """
+    model_class = getattr(_transformers(model_name), class_name)
+    try:
+        model = model_class.from_pretrained(path, config=config, local_files_only=True)
+    except (OSError, ValueError, RuntimeError) as error:
+        raise FlatLandsDataError(path, f"cannot load the {model_name} model ({error})") from error
+    return model.eval()

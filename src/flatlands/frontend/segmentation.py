@@ -30,8 +30,10 @@ from flatlands.frontend.geometry import (
 )
 from flatlands.frontend.image_ops import (
     Preprocessing,
+    load_pretrained,
     model_folder,
     normalize,
+    read_model_config,
     read_preprocessing,
     resize,
     resize_logits,
@@ -107,31 +109,12 @@ class SegFormerFloorSegmenter:
                 the labels).
         """
         path = model_folder(folder, "SegFormer")
-        try:
-            from transformers import AutoConfig, SegformerForSemanticSegmentation
-        except ImportError as error:
-            raise ImportError(
-                "SegFormer needs transformers: pip install 'flatlands[frontend]'"
-            ) from error
-        try:
-            config = AutoConfig.from_pretrained(path, local_files_only=True)
-        except (OSError, ValueError) as error:
-            raise FlatLandsDataError(path, f"cannot read the model config ({error})") from error
-        if config.model_type != "segformer":
-            raise FlatLandsDataError(
-                path, f"no SegFormer model (config.json + model.safetensors): config.json is "
-                f"for a '{config.model_type}' model"
-            )
+        config = read_model_config(path, "segformer", "SegFormer")
         try:
             floor_ids = floor_class_ids(config.id2label)
         except ValueError as error:
             raise FlatLandsDataError(path, str(error)) from error
-        try:
-            model = SegformerForSemanticSegmentation.from_pretrained(
-                path, config=config, local_files_only=True
-            )
-        except (OSError, ValueError, RuntimeError) as error:
-            raise FlatLandsDataError(path, f"cannot load the SegFormer model ({error})") from error
+        model = load_pretrained(path, "SegformerForSemanticSegmentation", config, "SegFormer")
         preprocessing = read_preprocessing(path, SEGFORMER_PREPROCESSING)
         return cls(model.to(device), preprocessing, floor_ids, path, device)
 
