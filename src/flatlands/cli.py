@@ -12,6 +12,7 @@ from flatlands.errors import FlatLandsDataError
 
 SUBCOMMANDS: tuple[str, ...] = (
     "methods", "validate", "pack", "build", "predict", "evaluate", "train", "complete", "e2e",
+    "multisolution", "report", "benchmark",
 )
 """Modules of ``flatlands.commands``; each defines ``register(subparsers)``."""
 

@@ -10,7 +10,7 @@ from flatlands.commands._common import (
     ood_sources,
     split_value,
 )
-from flatlands.evaluation.runner import compare, evaluate
+from flatlands.evaluation.runner import GALLERY_SIZE, compare, evaluate
 from flatlands.evaluation.sources import (
     PredictionSamples,
     check_sampler_options,
@@ -36,6 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--overwrite", action="store_true",
                         help="discard an earlier run in OUT instead of resuming it")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--gallery", type=int, default=GALLERY_SIZE, metavar="N",
+                        help="keep the samples of the first N observations in OUT/gallery for "
+                        f"`flatlands report` figures (default: {GALLERY_SIZE}; 0: none)")
     data = parser.add_argument_group("data")
     add_data_arguments(data)
     for action in data._group_actions:
@@ -56,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
         parser.error("give exactly one of --method and --predictions")
     options = dict(split=split_value(args.split), batch_size=args.batch_size, limit=args.limit,
                    every=args.every, ood_sources=ood_sources(args), skip_invalid=args.skip_invalid,
-                   overwrite=args.overwrite, progress=not args.quiet)
+                   overwrite=args.overwrite, progress=not args.quiet,
+                   gallery=args.gallery)
     swept = [name for name in SWEEP_PARAMETERS if len(getattr(args, name) or ()) > 1]
     if len(swept) > 1:
         parser.error("sweep one of --guidance and --steps at a time")

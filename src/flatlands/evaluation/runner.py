@@ -5,7 +5,9 @@
 - ``run.json``: the settings of the run (a rerun with other settings is refused);
 - ``parts/part_<start>.json``: per-batch records, written atomically — a rerun skips
   finished batches, so a killed evaluation resumes where it stopped;
-- ``per_observation.csv``, ``summary.json``, ``tables.md``: the results.
+- ``per_observation.csv``, ``summary.json``, ``tables.md``: the results;
+- ``gallery/<obs_id>.npz``: the K samples of the first ``gallery`` scored observations
+  (predictions format), for the report's qualitative figures.
 """
 
 from __future__ import annotations
@@ -27,11 +29,15 @@ from flatlands.evaluation.sources import MethodSamples, PredictionSamples
 from flatlands.evaluation.tables import render_tables, summarize
 from flatlands.io.data import open_observations
 from flatlands.io.release import DEFAULT_OOD_SOURCES
+from flatlands.predictions import write_prediction
 
 RUN_FILE = "run.json"
 SUMMARY_FILE = "summary.json"
 CSV_FILE = "per_observation.csv"
 TABLES_FILE = "tables.md"
+GALLERY_DIR = "gallery"
+GALLERY_SIZE = 8
+"""Observations whose samples ``evaluate`` keeps (the first of the scored subset)."""
 
 SampleSource = MethodSamples | PredictionSamples
 
@@ -126,6 +132,7 @@ def evaluate(
     skip_invalid: bool = False,
     overwrite: bool = False,
     progress: bool = True,
+    gallery: int = GALLERY_SIZE,
 ) -> dict[str, Any]:
     """Score ``source`` on the observations of ``data`` and write ``OUT`` (see module doc).
 
@@ -140,6 +147,8 @@ def evaluate(
         ood_sources: source names marked out-of-distribution.
         skip_invalid: skip (and count) invalid observations instead of stopping.
         overwrite: discard an earlier run in ``out`` instead of resuming it.
+        gallery: keep the samples of the first ``gallery`` scored observations in
+            ``OUT/gallery`` (they do not change the scores, so not part of ``run.json``).
 
     Returns:
         The summary dict (also written to ``OUT/summary.json``).
@@ -178,7 +187,11 @@ def evaluate(
                     if not skip_invalid:
                         raise
                     batch_skipped.append(str(error))
-            batch_records = score_batch(batch, source(batch)) if batch else []
+            samples = source(batch) if batch else None
+            batch_records = score_batch(batch, samples) if batch else []
+            for i, obs in enumerate(batch):
+                if start + i < gallery:  # skipped invalid ones only shift the gallery
+                    write_prediction(out / GALLERY_DIR, obs.obs_id, samples[i])
             atomic_write_json(part, _nan_to_none(
                 {"records": batch_records, "skipped": batch_skipped}))
         records.extend(_none_to_nan(batch_records))

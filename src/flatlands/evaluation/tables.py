@@ -129,15 +129,29 @@ def _rows(summaries: Sequence[dict[str, Any]],
 
 def render_tables(summaries: Sequence[dict[str, Any]]) -> str:
     """All tables as Markdown, one row per method summary."""
+    parts: list[str] = ["# FlatLands evaluation", "", observation_counts(summaries), ""]
+    for title, text in table_sections(summaries):
+        parts.extend([f"## {title}", "", text, ""])
+    return "\n".join(parts)
+
+
+def observation_counts(summaries: Sequence[dict[str, Any]]) -> str:
+    """One line: N (ID, OOD) per method."""
     if not summaries:
         raise ValueError("no summaries to render")
-    parts: list[str] = ["# FlatLands evaluation", ""]
     counts = ", ".join(f"{s['method']}: N = {s['n']} (ID {s['n_id']}, OOD {s['n_ood']})"
                        for s in summaries)
-    parts += [f"Observations — {counts}.", ""]
+    return f"Observations — {counts}."
+
+
+def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]:
+    """The paper's tables as ``(title, Markdown note + table)`` pairs, one row per method."""
+    if not summaries:
+        raise ValueError("no summaries to render")
+    sections: list[tuple[str, str]] = []
 
     def section(title: str, note: str, header: Sequence[str], rows: list[list[str]]) -> None:
-        parts.extend([f"## {title}", "", note, "", _table(header, rows), ""])
+        sections.append((title, f"{note}\n\n{_table(header, rows)}"))
 
     metric_heads = ["UMR ↓", "IoU ↑", "F1 ↑"]
     section(
@@ -186,11 +200,10 @@ def render_tables(summaries: Sequence[dict[str, Any]]) -> str:
                 str(entry["n"]),
                 *[_fmt(entry[m]) for m in ("umr", "iou", "f1", "mes", "iou_mean", "var")],
             ])
-    parts.extend([
-        "## Per source data set", "", "Fidelity (best-of-K for K > 1) and stochastic summary.", "",
-        _table(["Method", "K", "Source", "N", *metric_heads, "MES ↓", "IoU_m ↑", "Var"],
-               source_rows), "",
-    ])
+    sections.append((
+        "Per source data set", "Fidelity (best-of-K for K > 1) and stochastic summary.\n\n"
+        + _table(["Method", "K", "Source", "N", *metric_heads, "MES ↓", "IoU_m ↑", "Var"],
+                 source_rows)))
     hard = summaries[0]["hard"]
     section(
         "Hard subset",
@@ -208,10 +221,9 @@ def render_tables(summaries: Sequence[dict[str, Any]]) -> str:
             curve = s["k_sensitivity"][g]
             k_rows.append([s["method"], g, *[_fmt(curve[k]) if k < len(curve) else "–"
                                             for k in range(max_k)]])
-    parts.extend([
-        "## K-sensitivity", "", "Best-of-k IoU over the first k samples.", "",
-        _table(["Method", "Split", *[f"k = {k + 1}" for k in range(max_k)]], k_rows), "",
-    ])
+    sections.append((
+        "K-sensitivity", "Best-of-k IoU over the first k samples.\n\n"
+        + _table(["Method", "Split", *[f"k = {k + 1}" for k in range(max_k)]], k_rows)))
 
     def boundary_cells(s: dict[str, Any]) -> list[str]:
         interior, edge = s["boundary"]["var_interior"], s["boundary"]["var_boundary"]
@@ -224,4 +236,4 @@ def render_tables(summaries: Sequence[dict[str, Any]]) -> str:
         ["Method", "K", "Var interior", "Var boundary", "ratio"],
         _rows(summaries, boundary_cells),
     )
-    return "\n".join(parts)
+    return sections

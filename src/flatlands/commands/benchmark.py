@@ -1,0 +1,67 @@
+"""``flatlands benchmark``: evaluate every method, then report; resumable."""
+
+from __future__ import annotations
+
+import argparse
+
+from flatlands.commands._common import ood_sources, split_value
+from flatlands.errors import FlatLandsDataError
+from flatlands.report.config import MARKDOWN_FILE, ReportConfig
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "benchmark", help="evaluate several methods and build the report (resumable)",
+        description="Run `flatlands evaluate` for every listed method into OUT/evaluate/<name> "
+        "(stochastic methods with K samples, deterministic ones with K = 1), optionally a "
+        "guidance sweep of every sampler (OUT/sweeps) and the multi-solution study "
+        "(OUT/multi_solution), then `flatlands report` into OUT/report. Rerun the same command "
+        "to resume.",
+    )
+    parser.add_argument("--data", required=True, help="release folder, zip or packed store")
+    parser.add_argument("--methods", nargs="+", required=True, metavar="NAME[=CHECKPOINT]",
+                        help="methods to benchmark (flatlands methods)")
+    parser.add_argument("--checkpoints", default=None, metavar="RUNS",
+                        help="folder of training runs: a learned method without =CHECKPOINT "
+                        "uses RUNS/<name>")
+    parser.add_argument("--out", required=True, help="output folder OUT")
+    parser.add_argument("--samples", "-K", type=int, default=4,
+                        help="samples K of the stochastic methods (default: 4)")
+    parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+    parser.add_argument("--split", default="test", help="split to score, or 'all' (default: test)")
+    parser.add_argument("--every", type=int, default=1, metavar="K",
+                        help="score every K-th observation (default: 1)")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N observations")
+    parser.add_argument("--batch-size", type=int, default=16,
+                        help="observations per batch (default: 16)")
+    parser.add_argument("--ood-source", action="append", default=None, metavar="NAME",
+                        help="source marked OOD (repeatable)")
+    parser.add_argument("--guidance", type=float, nargs="+", default=(), metavar="S",
+                        help="sweep these guidance scales for every sampler (e.g. 0.5 1 2 3 5)")
+    parser.add_argument("--multi-solution", type=int, default=0, metavar="N",
+                        help="build N multi-solution cases and score every method (default: 0)")
+    parser.add_argument("--multi-solution-size", type=int, default=5, metavar="J",
+                        help="observations per multi-solution case (default: 5)")
+    parser.add_argument("--title", default=ReportConfig.title, help="report title")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:  # matplotlib and markdown: the report extra
+        from flatlands.evaluation.benchmark import BenchmarkConfig, run_benchmark
+    except ImportError as error:
+        raise FlatLandsDataError(error.name or "matplotlib", "not installed: "
+                                 "pip install 'flatlands[report]'") from error
+
+    split = split_value(args.split)
+    config = BenchmarkConfig(
+        data=args.data, methods=tuple(args.methods), checkpoints=args.checkpoints,
+        samples=args.samples, seed=args.seed, split=split, every=args.every,
+        limit=args.limit, batch_size=args.batch_size, ood_sources=ood_sources(args),
+        guidance=tuple(args.guidance), multi_solution_groups=args.multi_solution,
+        multi_solution_size=args.multi_solution_size, multi_solution_split=split,
+        report=ReportConfig(title=args.title))
+    manifest = run_benchmark(config, args.out, progress=not args.quiet)
+    print(f"benchmark of {len(manifest['methods'])} methods: {args.out}/report/{MARKDOWN_FILE}")
+    return 0

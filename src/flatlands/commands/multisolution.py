@@ -1,0 +1,120 @@
+"""``flatlands multisolution``: the synthetic multi-solution study (paper supplementary)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+from flatlands.commands._common import split_value
+from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.end_to_end import MethodSpec
+from flatlands.evaluation.multi_solution import (
+    CSV_FILE,
+    DEFAULT_SIZE,
+    JSON_FILE,
+    MARKDOWN_FILE,
+    MultiSolutionCase,
+    build_case,
+    render_study,
+    run_study,
+    select_groups,
+)
+from flatlands.evaluation.sources import method_source
+from flatlands.io.data import Observations, open_observations
+from flatlands.methods import CompletionMethod
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "multisolution", help="multi-solution study: one conditioning, several true floors",
+        description="Merge several observations of one space into one conditioning input "
+        "(F_obs = AND F_obs^(i), V = AND V^(i), U = (OR U^(i) | disagreeing observed cells) & "
+        "V) whose solutions are the inputs' floor maps, complete it with each method and "
+        "score the samples against all solutions (d_p->g, d_g->p, d_sym, coverage, "
+        "diversity). Groups are given with --group or chosen per scene automatically. "
+        f"Writes OUT/{MARKDOWN_FILE}, OUT/{JSON_FILE}, OUT/{CSV_FILE}, OUT/cases/ and "
+        "OUT/samples/; a rerun reuses the samples already written.",
+    )
+    parser.add_argument("--data", required=True,
+                        help="release folder, release .zip, or packed store (flatlands pack)")
+    parser.add_argument("--split", default="test",
+                        help="split to use: train, val, test, or 'all' (default: test)")
+    parser.add_argument("--group", action="append", nargs="+", default=None, metavar="ID",
+                        help="observation ids of one case (repeatable: one case each); "
+                        "default: choose groups per scene")
+    parser.add_argument("--groups", type=int, default=1,
+                        help="automatic choice: number of cases (default: 1)")
+    parser.add_argument("--size", type=int, default=DEFAULT_SIZE,
+                        help=f"automatic choice: observations per case (default: {DEFAULT_SIZE})")
+    parser.add_argument("--methods", nargs="+", required=True, metavar="NAME[=CHECKPOINT]",
+                        help="methods to score (a learned one with its model folder)")
+    parser.add_argument("--samples", "-K", type=int, default=4,
+                        help="samples K of stochastic methods (deterministic ones: 1; "
+                        "default: 4)")
+    parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run, _parser=parser)
+
+
+def build_methods(texts: Sequence[str], samples: int,
+                  seed: int) -> list[tuple[str, CompletionMethod]]:
+    """``(label, method)`` per ``NAME[=CHECKPOINT]`` (labels as ``flatlands evaluate``).
+
+    Raises:
+        FlatLandsDataError: an unknown method, a missing or unexpected checkpoint.
+    """
+    methods = []
+    for text in texts:
+        try:
+            spec = MethodSpec.parse(text)
+            source = method_source(spec.name, spec.checkpoint, samples, seed)
+        except (KeyError, ValueError) as error:
+            raise FlatLandsDataError(f"--methods {text}", str(error).strip("'\"")) from None
+        methods.append((source.label, source.method))
+    return methods
+
+
+def explicit_cases(data: Observations, where: str,
+                   groups: Sequence[Sequence[str]]) -> list[MultiSolutionCase]:
+    """One case per ``--group``, named ``case_000``, ``case_001``, ...
+
+    Raises:
+        FlatLandsDataError: naming ``where`` and an id not in the data, or as
+            :func:`build_case`.
+    """
+    index = {entry.obs_id: i for i, entry in enumerate(data.entries)}
+    cases = []
+    for number, ids in enumerate(groups):
+        missing = [obs_id for obs_id in ids if obs_id not in index]
+        if missing:
+            raise FlatLandsDataError(where, f"no observation {', '.join(missing)} "
+                                     "(in the chosen --split)")
+        cases.append(build_case([data[index[obs_id]] for obs_id in ids], f"case_{number:03d}"))
+    return cases
+
+
+def run(args: argparse.Namespace) -> int:
+    parser: argparse.ArgumentParser = args._parser
+    if args.samples < 1 or args.groups < 1 or args.size < 2:
+        parser.error("--samples and --groups must be >= 1, --size >= 2")
+    methods = build_methods(args.methods, args.samples, args.seed)
+    data = open_observations(args.data, split=split_value(args.split))
+    if args.group:
+        cases = explicit_cases(data, args.data, args.group)
+    else:
+        groups = select_groups(data, size=args.size, groups=args.groups)
+        if not groups:
+            raise FlatLandsDataError(args.data, f"no scene has {args.size} observations that "
+                                     "make a usable multi-solution case (give --group, or a "
+                                     "smaller --size)")
+        if len(groups) < args.groups:
+            print(f"only {len(groups)} of {args.groups} groups found")
+        by_id = {entry.obs_id: i for i, entry in enumerate(data.entries)}
+        cases = [build_case([data[by_id[obs_id]] for obs_id in ids], f"case_{number:03d}")
+                 for number, ids in enumerate(groups)]
+    summary = run_study(cases, methods, args.out, samples=args.samples, seed=args.seed,
+                        progress=not args.quiet)
+    print(render_study(summary), end="")
+    print(f"wrote {args.out}/{MARKDOWN_FILE}, {JSON_FILE}, {CSV_FILE}, cases/ and samples/")
+    return 0

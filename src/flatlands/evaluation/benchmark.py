@@ -1,0 +1,172 @@
+"""``flatlands benchmark``: evaluate every listed method, optionally sweep the samplers'
+guidance and run the multi-solution study, then build the report. Every stage resumes.
+
+``OUT/`` receives ``benchmark.json`` (the plan), ``evaluate/<method>/`` (one ``flatlands
+evaluate`` output per method), ``sweeps/<method>/`` (guidance sweeps), ``multi_solution/``
+and ``report/``. A rerun with the same command skips finished work: evaluations resume batch
+by batch, sweeps value by value, the study method by method.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from flatlands.atomic import atomic_write_json
+from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.end_to_end import MethodSpec
+from flatlands.evaluation.multi_solution import build_case, run_study, select_groups
+from flatlands.evaluation.runner import evaluate
+from flatlands.evaluation.sources import method_source
+from flatlands.evaluation.sweep import sweep
+from flatlands.io.data import open_observations
+from flatlands.io.release import DEFAULT_OOD_SOURCES
+from flatlands.methods import create_method, method_classes
+from flatlands.report.config import ReportConfig
+
+PLAN_FILE = "benchmark.json"
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """Everything that determines a benchmark's outputs.
+
+    Attributes:
+        data: release folder, zip or packed store.
+        methods: the methods (``NAME`` or ``NAME=CHECKPOINT``).
+        checkpoints: folder of training runs; a method that needs a checkpoint and names
+            none uses ``checkpoints/<name>``.
+        samples: K for stochastic methods (deterministic ones are scored with K = 1).
+        seed: run seed.
+        split, every, limit, batch_size, ood_sources: the evaluated observations (as
+            ``flatlands evaluate``).
+        guidance: guidance scales to sweep for every method with a sampler (empty: none).
+        multi_solution_groups: multi-solution cases to build (0: no study);
+            ``multi_solution_size`` observations each, from ``multi_solution_split``.
+    """
+
+    data: str
+    methods: tuple[str, ...]
+    checkpoints: str | None = None
+    samples: int = 4
+    seed: int = 0
+    split: str | None = "test"
+    every: int = 1
+    limit: int | None = None
+    batch_size: int = 16
+    ood_sources: tuple[str, ...] = DEFAULT_OOD_SOURCES
+    guidance: tuple[float, ...] = ()
+    multi_solution_groups: int = 0
+    multi_solution_size: int = 5
+    multi_solution_split: str | None = "test"
+    report: ReportConfig = field(default_factory=ReportConfig)
+
+
+@dataclass(frozen=True)
+class PlannedMethod:
+    """One method of the benchmark with its checkpoint and K."""
+
+    name: str
+    checkpoint: str | None
+    samples: int
+
+    @property
+    def folder_name(self) -> str:
+        """Output folder name: the method, plus the checkpoint's name when it is not the
+        method's own (two runs of one method stay apart)."""
+        if self.checkpoint is None or Path(self.checkpoint).name == self.name:
+            return self.name
+        return f"{self.name}-{Path(self.checkpoint).name}"
+
+
+def plan_methods(config: BenchmarkConfig) -> list[PlannedMethod]:
+    """Resolve names, checkpoints and K; raise ``FlatLandsDataError`` on an unknown method
+    or a missing checkpoint folder before anything runs."""
+    classes = method_classes()
+    planned = []
+    for text in config.methods:
+        try:
+            spec = MethodSpec.parse(text)
+        except ValueError as error:
+            raise FlatLandsDataError(text, str(error)) from error
+        cls = classes.get(spec.name)
+        if cls is None:
+            raise FlatLandsDataError(spec.name, f"unknown method; known: {', '.join(classes)}")
+        checkpoint = spec.checkpoint
+        if cls.needs_checkpoint and checkpoint is None:
+            if config.checkpoints is None:
+                raise FlatLandsDataError(spec.name, "needs a checkpoint: give NAME=FOLDER or "
+                                         "--checkpoints RUNS (uses RUNS/NAME)")
+            checkpoint = str(Path(config.checkpoints) / spec.name)
+        if checkpoint is not None and not Path(checkpoint).exists():
+            raise FlatLandsDataError(checkpoint, f"no checkpoint folder for {spec.name}")
+        planned.append(PlannedMethod(spec.name, checkpoint,
+                                     config.samples if cls.stochastic else 1))
+    names = [m.folder_name for m in planned]
+    if len(set(names)) != len(names):
+        raise FlatLandsDataError(", ".join(config.methods), "a method is listed twice")
+    return planned
+
+
+def _check_plan(out: Path, plan: dict[str, Any]) -> None:
+    path = out / PLAN_FILE
+    plan = json.loads(json.dumps(plan))  # tuples -> lists, as read back
+    if path.exists():
+        previous = json.loads(path.read_text())
+        changed = sorted(key for key in plan.keys() | previous.keys()
+                         if key != "report" and plan.get(key) != previous.get(key))
+        if changed:
+            raise FlatLandsDataError(
+                path, f"written by a benchmark with other settings ({', '.join(changed)}); "
+                "use another --out")
+    atomic_write_json(path, plan)
+
+
+def run_benchmark(config: BenchmarkConfig, out: str | Path, *,
+                  progress: bool = True) -> dict[str, Any]:
+    """Run (or resume) the benchmark into ``out``; returns the report manifest."""
+    out = Path(out)
+    planned = plan_methods(config)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = {**asdict(config), "methods": [asdict(m) for m in planned]}
+    plan["report"] = asdict(config.report)
+    _check_plan(out, plan)
+    options = dict(split=config.split, every=config.every, limit=config.limit,
+                   batch_size=config.batch_size, ood_sources=config.ood_sources,
+                   progress=progress)
+    for method in planned:
+        source = method_source(method.name, method.checkpoint, method.samples, config.seed)
+        evaluate(config.data, source, out / "evaluate" / method.folder_name, **options)
+    if config.guidance:
+        for method in planned:
+            if "guidance" not in method_classes()[method.name].sampler_options:
+                continue
+            sweep(config.data, method.name, method.checkpoint, "guidance", config.guidance,
+                  out / "sweeps" / method.folder_name, samples=config.samples,
+                  seed=config.seed, **options)
+    if config.multi_solution_groups > 0:
+        _multi_solution(config, planned, out / "multi_solution", progress)
+    from flatlands.report.build import build_report  # matplotlib: the report extra
+
+    inputs = [out / name for name in ("evaluate", "sweeps", "multi_solution")
+              if (out / name).is_dir()]
+    return build_report(inputs, out / "report", config.report)
+
+
+def _multi_solution(config: BenchmarkConfig, planned: Sequence[PlannedMethod], out: Path,
+                    progress: bool) -> None:
+    observations = open_observations(config.data, split=config.multi_solution_split,
+                                     ood_sources=config.ood_sources)
+    groups = select_groups(list(observations), size=config.multi_solution_size,
+                           groups=config.multi_solution_groups)
+    if not groups:
+        raise FlatLandsDataError(config.data, "no group of observations of one scene "
+                                 "qualifies for the multi-solution study")
+    index = {entry.obs_id: i for i, entry in enumerate(observations.entries)}
+    cases = [build_case([observations[index[obs_id]] for obs_id in group], f"case_{n:03d}")
+             for n, group in enumerate(groups)]
+    methods = [(m.folder_name, create_method(m.name, m.checkpoint)) for m in planned]
+    run_study(cases, methods, out, samples=config.samples, seed=config.seed, progress=progress)

@@ -1,0 +1,1 @@
+"""Benchmark report: tables and figures from `flatlands evaluate` outputs."""
