@@ -196,3 +196,11 @@ def test_benchmark_refuses_a_learned_method_without_checkpoint(report_release, t
     assert main(["benchmark", "--data", str(report_release), "--methods", "unet", "--out",
                  str(tmp_path / "b"), "--quiet"]) == 2
     assert not (tmp_path / "b").exists()
+
+
+def test_runs_found_in_a_folder_come_in_the_papers_row_order(evaluations, tmp_path):
+    shutil.copytree(evaluations["uniform_random"], tmp_path / "runs" / "a")
+    shutil.copytree(evaluations["nn_propagation"], tmp_path / "runs" / "b")
+    shutil.copytree(evaluations["all_floor"], tmp_path / "runs" / "c")
+    manifest = build_report([tmp_path / "runs"], tmp_path / "report", ReportConfig(dpi=40))
+    assert manifest["methods"] == ["all_floor", "nn_propagation", "uniform_random"]

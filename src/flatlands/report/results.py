@@ -5,7 +5,8 @@ A report input is any folder; :func:`discover` sorts what it finds:
 - an evaluation output (``per_observation.csv`` + ``summary.json`` + ``run.json``): one method row;
 - a sweep folder (``sweep.json``, with one evaluation output per value): one sweep table;
 - a multi-solution study (``multi_solution.json``): the study table and figure;
-- any other folder: its subfolders are searched (so a ``flatlands benchmark`` output works).
+- any other folder: its subfolders are searched (so a ``flatlands benchmark`` output works);
+  the evaluations found under one folder come in the paper's row order (the registry's).
 
 The tables are recomputed from the per-observation CSV (not copied from ``summary.json``), so
 the report shows exactly what the CSV holds.
@@ -25,6 +26,7 @@ from flatlands.evaluation.runner import CSV_FILE, GALLERY_DIR, RUN_FILE, SUMMARY
 from flatlands.evaluation.scoring import ATTRIBUTE_COLUMNS, METRIC_COLUMNS
 from flatlands.evaluation.sweep import SWEEP_JSON
 from flatlands.evaluation.tables import summarize
+from flatlands.methods import method_classes
 
 STUDY_FILE = "multi_solution.json"
 
@@ -179,6 +181,12 @@ def _is_evaluation(folder: Path) -> bool:
     return (folder / CSV_FILE).is_file() and (folder / SUMMARY_FILE).is_file()
 
 
+def _row_order(result: EvaluationResult) -> tuple[int, str]:
+    names = list(method_classes())
+    rank = names.index(result.method) if result.method in names else len(names)
+    return rank, result.label
+
+
 def discover(inputs: list[str | Path], max_depth: int = 3) -> Discovered:
     """Sort the report inputs (see module doc). Raises when an input is missing or holds
     nothing a report can use."""
@@ -196,7 +204,10 @@ def discover(inputs: list[str | Path], max_depth: int = 3) -> Discovered:
             return True
         if depth >= max_depth:
             return False
+        start = len(found.evaluations)
         hits = [visit(child, depth + 1) for child in sorted(folder.iterdir()) if child.is_dir()]
+        # the runs of one folder in the paper's row order (the registry's), then by label
+        found.evaluations[start:] = sorted(found.evaluations[start:], key=_row_order)
         return any(hits)
 
     for item in inputs:
