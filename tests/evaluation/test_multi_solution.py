@@ -324,3 +324,126 @@ def test_command_end_to_end(all_subcommands, scene_release, tmp_path, capsys):
     summary = ms.load_study(out)
     assert [case["obs_ids"] for case in summary["cases"]] == [["x1", "x4"], ["y1", "y2"]]
     assert [row["case"] for row in summary["rows"]] == ["case_000", "case_001"]
+
+
+# --------------------------------------------------------------------------- across scenes
+
+
+def similar_rooms() -> list[Observation]:
+    """Six rooms of five scenes, all seen through O = rows 100:200 x cols 48:148
+    (10000 cells, everything valid); edges on multiples of 4, so 4 x 4 pooling is exact.
+
+    F_obs (= floor & O), rows x cols:
+
+    - d1 (sd): 152:200 x 48:60 (576), a small outlier;
+    - a1 (sa): 100:200 x 48:140 (9200);
+    - a2 (sa): a1 less the block 152:160 x 100:108 (9136): IoU(a1, a2) = 9136/9200 =
+      0.993, the most similar pair overall, but of one scene;
+    - e1 (se): no observed floor (floor rows 0:80 only): overlaps no one;
+    - b1 (sb): 100:196 x 48:140 (8832): IoU(a1, b1) = 8832/9200 = 0.960;
+    - c1 (sc): 100:200 x 48:136 (8800): IoU(a1, c1) = 8800/9200 = 0.957, IoU(b1, c1) =
+      8448/9184 = 0.920, IoU(a2, b1) = 8768/9200 = 0.953.
+
+    Case (a1, b1, c1): all floor on 100:196 x 48:136 (8448 = |F_obs^syn|), all non-floor on
+    cols 140:148 (800), Delta_d the other 752 cells of O; |U^syn| = 65536 - 10000 + 752 =
+    56288, |U^syn| / |V^syn| = 0.8589.
+    """
+    everything = np.ones((SIZE, SIZE), dtype=bool)
+    seen = rect((100, 200), (48, 148))
+
+    def room(obs_id, scene, floor):
+        return make(obs_id, everything, floor, seen, scene=scene)
+
+    a2_floor = rect((20, 200), (20, 140)) & ~rect((152, 160), (100, 108))
+    return [
+        room("d1", "sd", rect((152, 200), (20, 60))),
+        room("a1", "sa", rect((20, 200), (20, 140))),
+        room("a2", "sa", a2_floor),
+        room("e1", "se", rect((0, 80), (0, 256))),
+        room("b1", "sb", rect((20, 196), (20, 140))),
+        room("c1", "sc", rect((20, 200), (20, 136))),
+    ]
+
+
+def test_observed_floor_scores_by_hand():
+    inputs = similar_rooms()
+    keys = [ms.scene_key(obs) for obs in inputs]
+    scores = ms.observed_floor_scores(np.stack([obs.observed_floor for obs in inputs]), keys)
+    exact = ms.observed_floor_scores(np.stack([obs.observed_floor for obs in inputs]), keys,
+                                     factor=1)
+    np.testing.assert_allclose(scores, exact, rtol=1e-6)
+    d1, a1, a2, e1, b1, c1 = range(6)
+    assert scores.dtype == np.float32
+    assert scores[a1, b1] == pytest.approx(8832 / 9200, rel=1e-6)
+    assert scores[b1, c1] == pytest.approx(8448 / 9184, rel=1e-6)
+    assert scores[a2, b1] == pytest.approx(8768 / 9200, rel=1e-6)
+    assert scores[a1, d1] == pytest.approx(576 / 9200, rel=1e-6)
+    assert scores[a1, a2] == -np.inf  # one scene (its IoU, 0.993, would be the best)
+    assert (scores[e1] == -np.inf).all()  # no observed floor: overlaps no one
+    assert (np.diag(scores) == -np.inf).all()
+    np.testing.assert_array_equal(scores, scores.T)
+
+
+def test_across_scenes_picks_the_similar_rooms_of_distinct_scenes():
+    inputs = similar_rooms()
+    assert ms.select_groups(inputs, size=3, scope="all") == [("a1", "b1", "c1")]
+    # the fourth goes to the poor outlier d1, not to a2 of scene sa
+    assert ms.select_groups(inputs, size=4, scope="all") == [("a1", "b1", "c1", "d1")]
+    # after (a1, b1), a2 leaves with its scene sa: the next pair is (d1, c1), not (a2, c1)
+    assert ms.select_groups(inputs, size=2, groups=3, scope="all") == [("a1", "b1"),
+                                                                       ("d1", "c1")]
+    # pool: the first 5 only (c1 out), so the third is d1 again
+    assert ms.select_groups(inputs, size=3, scope="all", pool=5) == [("a1", "b1", "d1")]
+    # scope="scene" sees sa's two views only
+    assert ms.select_groups(inputs, size=3) == []
+    with pytest.raises(ValueError, match="scope"):
+        ms.select_groups(inputs, scope="rooms")
+
+
+def test_max_unobserved_rejects_a_mostly_unobserved_group():
+    inputs = similar_rooms()
+    by_id = {obs.obs_id: obs for obs in inputs}
+    case = ms.build_case([by_id[i] for i in ("a1", "b1", "c1")], "abc")
+    assert case.sizes() == {"n_observed": 8448, "n_valid": 65536, "n_eval": 56288,
+                            "n_disagreement": 752}
+    assert ms.unobserved_fraction(case) == pytest.approx(56288 / 65536, abs=1e-12)
+    assert ms.select_groups(inputs, size=3, scope="all", max_unobserved=0.86) == [
+        ("a1", "b1", "c1")]
+    # every 3-group here has U^syn / V^syn >= 0.8589: all are refused
+    assert ms.select_groups(inputs, size=3, scope="all", max_unobserved=0.85) == []
+    # the scene scope applies it too: s1's (x1, x2, x3) has U^syn = V^syn minus its
+    # 10000 seen cells plus Delta_d (rows 100:200, cols 136:140): 56336 / 65536 = 0.860
+    assert ms.select_groups(scene_inputs(), size=3, max_unobserved=0.86) == [
+        ("x1", "x2", "x3")]
+    assert ms.select_groups(scene_inputs(), size=3, max_unobserved=0.85) == []
+
+
+@pytest.fixture(scope="module")
+def rooms_release(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rooms") / "release"
+    write_release(similar_rooms(), root)
+    return root
+
+
+def test_command_across_scenes(all_subcommands, rooms_release, tmp_path, capsys):
+    out = tmp_path / "across"
+    status = cli.main(["multisolution", "--data", str(rooms_release), "--across-scenes",
+                       "--size", "3", "--max-unobserved", "0.9", "--methods", "all_floor",
+                       "--out", str(out), "--quiet"])
+    assert status == 0
+    printed = capsys.readouterr().out
+    assert "|F_obs| = 8448, |V| = 65536, |M_eval| = 56288, |Δ_d| = 752" in printed
+    summary = ms.load_study(out)
+    assert [case["obs_ids"] for case in summary["cases"]] == [["a1", "b1", "c1"]]
+    # the --across-scenes default limit, 0.75, refuses every group: exit status 2
+    status = cli.main(["multisolution", "--data", str(rooms_release), "--across-scenes",
+                       "--size", "3", "--methods", "all_floor", "--out",
+                       str(tmp_path / "refused"), "--quiet"])
+    assert status == 2
+    assert "distinct scenes" in capsys.readouterr().err
+    # the release lists a1, a2, b1, c1, d1, e1: --pool 3 leaves two scenes only
+    status = cli.main(["multisolution", "--data", str(rooms_release), "--across-scenes",
+                       "--size", "3", "--max-unobserved", "1", "--pool", "3", "--methods",
+                       "all_floor", "--out", str(tmp_path / "pool"), "--quiet"])
+    assert status == 2
+    assert "among the first 3" in capsys.readouterr().err

@@ -42,6 +42,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="build N multi-solution cases and score every method (default: 0)")
     parser.add_argument("--multi-solution-size", type=int, default=5, metavar="J",
                         help="observations per multi-solution case (default: 5)")
+    parser.add_argument("--across-scenes", action="store_true",
+                        help="multi-solution cases from similar views of different scenes "
+                        "(as flatlands multisolution --across-scenes)")
     parser.add_argument("--title", default=ReportConfig.title, help="report title")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.set_defaults(func=run)
@@ -61,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
         limit=args.limit, batch_size=args.batch_size, ood_sources=ood_sources(args),
         guidance=tuple(args.guidance), multi_solution_groups=args.multi_solution,
         multi_solution_size=args.multi_solution_size, multi_solution_split=split,
+        multi_solution_across_scenes=args.across_scenes,
         report=ReportConfig(title=args.title))
     manifest = run_benchmark(config, args.out, progress=not args.quiet)
     print(f"benchmark of {len(manifest['methods'])} methods: {args.out}/report/{MARKDOWN_FILE}")

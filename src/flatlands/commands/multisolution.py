@@ -9,7 +9,9 @@ from flatlands.commands._common import split_value
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.end_to_end import MethodSpec
 from flatlands.evaluation.multi_solution import (
+    ACROSS_MAX_UNOBSERVED,
     CSV_FILE,
+    DEFAULT_POOL,
     DEFAULT_SIZE,
     JSON_FILE,
     MARKDOWN_FILE,
@@ -31,7 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(F_obs = AND F_obs^(i), V = AND V^(i), U = (OR U^(i) | disagreeing observed cells) & "
         "V) whose solutions are the inputs' floor maps, complete it with each method and "
         "score the samples against all solutions (d_p->g, d_g->p, d_sym, coverage, "
-        "diversity). Groups are given with --group or chosen per scene automatically. "
+        "diversity). Groups are given with --group or chosen automatically: per scene, or "
+        "with --across-scenes from structurally similar rooms of distinct scenes. "
         f"Writes OUT/{MARKDOWN_FILE}, OUT/{JSON_FILE}, OUT/{CSV_FILE}, OUT/cases/ and "
         "OUT/samples/; a rerun reuses the samples already written.",
     )
@@ -41,11 +44,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="split to use: train, val, test, or 'all' (default: test)")
     parser.add_argument("--group", action="append", nargs="+", default=None, metavar="ID",
                         help="observation ids of one case (repeatable: one case each); "
-                        "default: choose groups per scene")
+                        "default: choose groups automatically")
     parser.add_argument("--groups", type=int, default=1,
                         help="automatic choice: number of cases (default: 1)")
     parser.add_argument("--size", type=int, default=DEFAULT_SIZE,
                         help=f"automatic choice: observations per case (default: {DEFAULT_SIZE})")
+    parser.add_argument("--across-scenes", action="store_true",
+                        help="automatic choice: group structurally similar rooms of distinct "
+                        "scenes (most similar observed floor), not views of one scene")
+    parser.add_argument("--max-unobserved", type=float, default=None, metavar="F",
+                        help="automatic choice: largest |U|/|V| of a case, in (0, 1] "
+                        f"(default: {ACROSS_MAX_UNOBSERVED} with --across-scenes, else no "
+                        "limit)")
+    parser.add_argument("--pool", type=int, default=DEFAULT_POOL, metavar="N",
+                        help="--across-scenes: candidates, the first N observations "
+                        f"(default: {DEFAULT_POOL})")
     parser.add_argument("--methods", nargs="+", required=True, metavar="NAME[=CHECKPOINT]",
                         help="methods to score (a learned one with its model folder)")
     parser.add_argument("--samples", "-K", type=int, default=4,
@@ -94,20 +107,35 @@ def explicit_cases(data: Observations, where: str,
     return cases
 
 
+def automatic_groups(data: Observations, args: argparse.Namespace) -> list[tuple[str, ...]]:
+    """:func:`select_groups` with the command's options: ``scope="all"`` and
+    ``max_unobserved`` :data:`ACROSS_MAX_UNOBSERVED` by default with ``--across-scenes``."""
+    if args.across_scenes:
+        limit = ACROSS_MAX_UNOBSERVED if args.max_unobserved is None else args.max_unobserved
+        return select_groups(data, size=args.size, groups=args.groups, scope="all",
+                             max_unobserved=limit, pool=args.pool)
+    return select_groups(data, size=args.size, groups=args.groups,
+                         max_unobserved=args.max_unobserved)
+
+
 def run(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
-    if args.samples < 1 or args.groups < 1 or args.size < 2:
-        parser.error("--samples and --groups must be >= 1, --size >= 2")
+    if args.samples < 1 or args.groups < 1 or args.size < 2 or args.pool < 2:
+        parser.error("--samples and --groups must be >= 1, --size and --pool >= 2")
+    if args.max_unobserved is not None and not 0.0 < args.max_unobserved <= 1.0:
+        parser.error("--max-unobserved must be in (0, 1]")
     methods = build_methods(args.methods, args.samples, args.seed)
     data = open_observations(args.data, split=split_value(args.split))
     if args.group:
         cases = explicit_cases(data, args.data, args.group)
     else:
-        groups = select_groups(data, size=args.size, groups=args.groups)
+        groups = automatic_groups(data, args)
         if not groups:
-            raise FlatLandsDataError(args.data, f"no scene has {args.size} observations that "
-                                     "make a usable multi-solution case (give --group, or a "
-                                     "smaller --size)")
+            where = (f"no {args.size} observations of distinct scenes among the first "
+                     f"{args.pool}" if args.across_scenes else
+                     f"no scene has {args.size} observations that")
+            raise FlatLandsDataError(args.data, f"{where} make a usable multi-solution case "
+                                     "(give --group, or a smaller --size)")
         if len(groups) < args.groups:
             print(f"only {len(groups)} of {args.groups} groups found")
         by_id = {entry.obs_id: i for i, entry in enumerate(data.entries)}

@@ -18,7 +18,12 @@ from typing import Any
 from flatlands.atomic import atomic_write_json
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.end_to_end import MethodSpec
-from flatlands.evaluation.multi_solution import build_case, run_study, select_groups
+from flatlands.evaluation.multi_solution import (
+    ACROSS_MAX_UNOBSERVED,
+    build_case,
+    run_study,
+    select_groups,
+)
 from flatlands.evaluation.runner import evaluate
 from flatlands.evaluation.sources import method_source
 from flatlands.evaluation.sweep import sweep
@@ -45,7 +50,9 @@ class BenchmarkConfig:
             ``flatlands evaluate``).
         guidance: guidance scales to sweep for every method with a sampler (empty: none).
         multi_solution_groups: multi-solution cases to build (0: no study);
-            ``multi_solution_size`` observations each, from ``multi_solution_split``.
+            ``multi_solution_size`` observations each, from ``multi_solution_split``; views of
+            one scene, or with ``multi_solution_across_scenes`` structurally similar views
+            of different scenes (``select_groups(scope="all")``).
     """
 
     data: str
@@ -62,6 +69,7 @@ class BenchmarkConfig:
     multi_solution_groups: int = 0
     multi_solution_size: int = 5
     multi_solution_split: str | None = "test"
+    multi_solution_across_scenes: bool = False
     report: ReportConfig = field(default_factory=ReportConfig)
 
 
@@ -160,8 +168,10 @@ def _multi_solution(config: BenchmarkConfig, planned: Sequence[PlannedMethod], o
                     progress: bool) -> None:
     observations = open_observations(config.data, split=config.multi_solution_split,
                                      ood_sources=config.ood_sources)
+    scope = {"scope": "all", "max_unobserved": ACROSS_MAX_UNOBSERVED} if (
+        config.multi_solution_across_scenes) else {}
     groups = select_groups(list(observations), size=config.multi_solution_size,
-                           groups=config.multi_solution_groups)
+                           groups=config.multi_solution_groups, **scope)
     if not groups:
         raise FlatLandsDataError(config.data, "no group of observations of one scene "
                                  "qualifies for the multi-solution study")
