@@ -204,3 +204,11 @@ def test_runs_found_in_a_folder_come_in_the_papers_row_order(evaluations, tmp_pa
     shutil.copytree(evaluations["all_floor"], tmp_path / "runs" / "c")
     manifest = build_report([tmp_path / "runs"], tmp_path / "report", ReportConfig(dpi=40))
     assert manifest["methods"] == ["all_floor", "nn_propagation", "uniform_random"]
+
+
+def test_runs_table_names_what_produced_each_row(report, evaluations):
+    runs = section_table((report / "report.md").read_text(), "Runs")
+    entry = row_of(runs, "uniform_random")
+    assert entry["K"] == "3" and entry["seed"] == "0"
+    assert entry["observations"] == "test split (N = 7)"
+    assert row_of(runs, "all_floor")["checkpoint"] == "–"

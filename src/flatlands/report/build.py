@@ -143,6 +143,31 @@ def _figures_of_evaluations(page: _Page, found: Discovered, config: ReportConfig
     return written
 
 
+_RUN_KEYS = ("data", "split", "every", "limit", "batch_size", "ood_sources", "skip_invalid",
+             "method", "checkpoint", "samples", "seed", "predictions")
+
+
+def runs_table(evaluations: Sequence[EvaluationResult]) -> str:
+    """What produced each row: checkpoint, K, seed, sampler settings (steps, guidance, NFE
+    per sample) and the scored subset, from each ``run.json``."""
+    lines = ["| Method | K | seed | checkpoint | settings | observations |",
+             "|---|---|---|---|---|---|"]
+    for result in evaluations:
+        settings = result.settings
+        extra = ", ".join(f"{key} {value}" for key, value in settings.items()
+                          if key not in _RUN_KEYS) or "–"
+        subset = f"{settings.get('split') or 'all'} split"
+        if settings.get("every", 1) != 1:
+            subset += f", every {settings['every']}th"
+        if settings.get("limit") is not None:
+            subset += f", first {settings['limit']}"
+        checkpoint = settings.get("checkpoint") or settings.get("predictions")
+        checkpoint = f"`{checkpoint}`" if checkpoint else "–"
+        lines.append(f"| {result.label} | {result.samples} | {settings.get('seed', '–')} | "
+                     f"{checkpoint} | {extra} | {subset} (N = {len(result.records)}) |")
+    return "\n".join(lines)
+
+
 def _write_page(root: Path, found: Discovered, config: ReportConfig) -> dict[str, Any]:
     page = _Page(root)
     folder = root / FIGURES_DIR
@@ -156,6 +181,7 @@ def _write_page(root: Path, found: Discovered, config: ReportConfig) -> dict[str
              *[f"- `{path}`" for path in inputs], "")
     if evaluations:
         page.add(observation_counts(summaries), "")
+        page.section("Runs", runs_table(evaluations))
         records = evaluations[0].records
         page.section("Data", f"Properties of the {len(records)} observations scored for "
                      f"{evaluations[0].label}: floor prevalence of M_eval and difficulty "
