@@ -38,6 +38,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="source marked OOD (repeatable)")
     parser.add_argument("--guidance", type=float, nargs="+", default=(), metavar="S",
                         help="sweep these guidance scales for every sampler (e.g. 0.5 1 2 3 5)")
+    parser.add_argument("--steps", type=int, default=None, metavar="N",
+                        help="sampler steps of diffusion / flow_matching / fm_xattn (default: "
+                        "each method's own: 50, 50, 25)")
     parser.add_argument("--multi-solution", type=int, default=0, metavar="N",
                         help="build N multi-solution cases and score every method (default: 0)")
     parser.add_argument("--multi-solution-size", type=int, default=5, metavar="J",
@@ -62,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         data=args.data, methods=tuple(args.methods), checkpoints=args.checkpoints,
         samples=args.samples, seed=args.seed, split=split, every=args.every,
         limit=args.limit, batch_size=args.batch_size, ood_sources=ood_sources(args),
-        guidance=tuple(args.guidance), multi_solution_groups=args.multi_solution,
+        guidance=tuple(args.guidance), steps=args.steps, multi_solution_groups=args.multi_solution,
         multi_solution_size=args.multi_solution_size, multi_solution_split=split,
         multi_solution_across_scenes=args.across_scenes,
         report=ReportConfig(title=args.title))

@@ -49,6 +49,7 @@ class BenchmarkConfig:
         split, every, limit, batch_size, ood_sources: the evaluated observations (as
             ``flatlands evaluate``).
         guidance: guidance scales to sweep for every method with a sampler (empty: none).
+        steps: sampler steps of every method with a sampler (None: each method's default).
         multi_solution_groups: multi-solution cases to build (0: no study);
             ``multi_solution_size`` observations each, from ``multi_solution_split``; views of
             one scene, or with ``multi_solution_across_scenes`` structurally similar views
@@ -66,6 +67,7 @@ class BenchmarkConfig:
     batch_size: int = 16
     ood_sources: tuple[str, ...] = DEFAULT_OOD_SOURCES
     guidance: tuple[float, ...] = ()
+    steps: int | None = None
     multi_solution_groups: int = 0
     multi_solution_size: int = 5
     multi_solution_split: str | None = "test"
@@ -119,6 +121,13 @@ def plan_methods(config: BenchmarkConfig) -> list[PlannedMethod]:
     return planned
 
 
+def _sampler_steps(method: PlannedMethod, config: BenchmarkConfig) -> dict[str, int]:
+    """``{"steps": N}`` for a method with a sampler when the benchmark sets steps."""
+    if config.steps is None or "steps" not in method_classes()[method.name].sampler_options:
+        return {}
+    return {"steps": config.steps}
+
+
 def _check_plan(out: Path, plan: dict[str, Any]) -> None:
     path = out / PLAN_FILE
     plan = json.loads(json.dumps(plan))  # tuples -> lists, as read back
@@ -146,7 +155,8 @@ def run_benchmark(config: BenchmarkConfig, out: str | Path, *,
                    batch_size=config.batch_size, ood_sources=config.ood_sources,
                    progress=progress)
     for method in planned:
-        source = method_source(method.name, method.checkpoint, method.samples, config.seed)
+        source = method_source(method.name, method.checkpoint, method.samples, config.seed,
+                               **_sampler_steps(method, config))
         evaluate(config.data, source, out / "evaluate" / method.folder_name, **options)
     if config.guidance:
         for method in planned:
@@ -154,7 +164,7 @@ def run_benchmark(config: BenchmarkConfig, out: str | Path, *,
                 continue
             sweep(config.data, method.name, method.checkpoint, "guidance", config.guidance,
                   out / "sweeps" / method.folder_name, samples=config.samples,
-                  seed=config.seed, **options)
+                  seed=config.seed, fixed=_sampler_steps(method, config), **options)
     if config.multi_solution_groups > 0:
         _multi_solution(config, planned, out / "multi_solution", progress)
     from flatlands.report.build import build_report  # matplotlib: the report extra
@@ -178,5 +188,6 @@ def _multi_solution(config: BenchmarkConfig, planned: Sequence[PlannedMethod], o
     index = {entry.obs_id: i for i, entry in enumerate(observations.entries)}
     cases = [build_case([observations[index[obs_id]] for obs_id in group], f"case_{n:03d}")
              for n, group in enumerate(groups)]
-    methods = [(m.folder_name, create_method(m.name, m.checkpoint)) for m in planned]
+    methods = [(m.folder_name, create_method(m.name, m.checkpoint, **_sampler_steps(m, config)))
+               for m in planned]
     run_study(cases, methods, out, samples=config.samples, seed=config.seed, progress=progress)
