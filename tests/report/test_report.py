@@ -15,6 +15,8 @@ from PIL import Image
 
 from flatlands.cli import main
 from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.runner import evaluate
+from flatlands.evaluation.sources import method_source
 from flatlands.report.build import ReportConfig, build_report
 
 
@@ -255,3 +257,13 @@ def test_benchmark_sweeps_the_samplers_guidance_with_the_given_steps(report_rele
     assert "## Guidance sweep: flow_matching" in markdown
     manifest = json.loads((out / "report" / "report.json").read_text())
     assert "figures/sweep_00.png" in manifest["figures"]
+
+
+def test_rows_on_different_observations_get_a_note(report_release, evaluations, tmp_path):
+    subset = tmp_path / "all_floor_subset"
+    evaluate(report_release, method_source("all_floor", None, 1, 0), subset, limit=3,
+             progress=False)
+    manifest = build_report([evaluations["nn_propagation"], subset], tmp_path / "report",
+                            ReportConfig(dpi=40))
+    assert any("other observations" in note and "all_floor" in note
+               for note in manifest["notes"])

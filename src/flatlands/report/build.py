@@ -168,6 +168,18 @@ def runs_table(evaluations: Sequence[EvaluationResult]) -> str:
     return "\n".join(lines)
 
 
+def _mismatched_observations(evaluations: Sequence[EvaluationResult]) -> list[str]:
+    """A note when the rows were not scored on the same observations (their means are then
+    not comparable)."""
+    reference = {r["obs_id"] for r in evaluations[0].records}
+    differing = [e.label for e in evaluations[1:]
+                 if {r["obs_id"] for r in e.records} != reference]
+    if not differing:
+        return []
+    return [f"Rows scored on other observations than {evaluations[0].label}: "
+            f"{', '.join(differing)}. Their means are not directly comparable."]
+
+
 def _write_page(root: Path, found: Discovered, config: ReportConfig) -> dict[str, Any]:
     page = _Page(root)
     folder = root / FIGURES_DIR
@@ -181,6 +193,7 @@ def _write_page(root: Path, found: Discovered, config: ReportConfig) -> dict[str
              *[f"- `{path}`" for path in inputs], "")
     if evaluations:
         page.add(observation_counts(summaries), "")
+        notes.extend(_mismatched_observations(evaluations))
         page.section("Runs", runs_table(evaluations))
         records = evaluations[0].records
         page.section("Data", f"Properties of the {len(records)} observations scored for "
