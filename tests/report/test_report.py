@@ -267,3 +267,18 @@ def test_rows_on_different_observations_get_a_note(report_release, evaluations, 
                             ReportConfig(dpi=40))
     assert any("other observations" in note and "all_floor" in note
                for note in manifest["notes"])
+
+
+def test_a_missing_report_extra_is_named_with_the_install_command(tmp_path, monkeypatch):
+    import sys
+
+    from flatlands.commands._common import report_module
+
+    (tmp_path / "needs_markdown.py").write_text("import markdown\n")
+    (tmp_path / "needs_other.py").write_text("import no_such_package_xyz\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(sys.modules, "markdown", None)  # as if not installed
+    with pytest.raises(FlatLandsDataError, match=r"markdown.*pip install 'flatlands\[report\]'"):
+        report_module("needs_markdown")
+    with pytest.raises(ModuleNotFoundError, match="no_such_package_xyz"):
+        report_module("needs_other")  # not the report extra: the real error

@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import importlib
+from types import ModuleType
 
+from flatlands.errors import FlatLandsDataError
 from flatlands.io.release import DEFAULT_OOD_SOURCES
+
+REPORT_EXTRA: tuple[str, ...] = ("matplotlib", "markdown")
+"""Packages of the ``report`` extra."""
 
 
 def add_data_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,3 +56,15 @@ def split_value(split: str) -> str | None:
 
 def ood_sources(args: argparse.Namespace) -> tuple[str, ...]:
     return tuple(args.ood_source) if args.ood_source else DEFAULT_OOD_SOURCES
+
+
+def report_module(name: str) -> ModuleType:
+    """Import a module that needs the ``report`` extra; a missing matplotlib or markdown
+    becomes a :class:`FlatLandsDataError` that says how to install it."""
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as error:
+        if (error.name or "").split(".")[0] not in REPORT_EXTRA:
+            raise
+        raise FlatLandsDataError(error.name, "not installed: pip install 'flatlands[report]'"
+                                 ) from error

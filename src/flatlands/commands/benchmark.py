@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from flatlands.commands._common import ood_sources, split_value
-from flatlands.errors import FlatLandsDataError
+from flatlands.commands._common import ood_sources, report_module, split_value
 from flatlands.report.config import MARKDOWN_FILE, ReportConfig
 
 
@@ -54,14 +53,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:  # matplotlib and markdown: the report extra
-        from flatlands.evaluation.benchmark import BenchmarkConfig, run_benchmark
-    except ImportError as error:
-        raise FlatLandsDataError(error.name or "matplotlib", "not installed: "
-                                 "pip install 'flatlands[report]'") from error
+    benchmark = report_module("flatlands.evaluation.benchmark")
 
     split = split_value(args.split)
-    config = BenchmarkConfig(
+    config = benchmark.BenchmarkConfig(
         data=args.data, methods=tuple(args.methods), checkpoints=args.checkpoints,
         samples=args.samples, seed=args.seed, split=split, every=args.every,
         limit=args.limit, batch_size=args.batch_size, ood_sources=ood_sources(args),
@@ -69,6 +64,6 @@ def run(args: argparse.Namespace) -> int:
         multi_solution_size=args.multi_solution_size, multi_solution_split=split,
         multi_solution_across_scenes=args.across_scenes,
         report=ReportConfig(title=args.title))
-    manifest = run_benchmark(config, args.out, progress=not args.quiet)
+    manifest = benchmark.run_benchmark(config, args.out, progress=not args.quiet)
     print(f"benchmark of {len(manifest['methods'])} methods: {args.out}/report/{MARKDOWN_FILE}")
     return 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from flatlands.errors import FlatLandsDataError
+from flatlands.commands._common import report_module
 from flatlands.report.config import HTML_FILE, MARKDOWN_FILE, ReportConfig
 
 
@@ -33,11 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:  # matplotlib and markdown: the report extra
-        from flatlands.report.build import build_report
-    except ImportError as error:
-        raise FlatLandsDataError(error.name or "matplotlib", "not installed: "
-                                 "pip install 'flatlands[report]'") from error
+    build_report = report_module("flatlands.report.build").build_report
 
     config = ReportConfig(title=args.title, gallery=args.gallery, data=args.data, dpi=args.dpi)
     manifest = build_report(args.results, args.out, config)
