@@ -131,6 +131,27 @@ def test_geometric_floor_runs(tmp_path):
     assert "Floor pixels from: geometric" in (tmp_path / "end_to_end.md").read_text()
 
 
+def test_a_looser_outlier_rule_keeps_the_far_floor(run, tmp_path):
+    """Statistical outlier removal drops sparse far floor points; a large ratio keeps them:
+    the front end's F_obs gains cells and agrees better with the pipeline's."""
+    assert e2e(tmp_path, "--outlier-std-ratio", "1000") == 0
+    default = json.loads((run / "end_to_end.json").read_text())
+    loose = json.loads((tmp_path / "end_to_end.json").read_text())
+    assert default["settings"]["frontend"]["outlier_std_ratio"] == 1.5
+    assert loose["settings"]["frontend"]["outlier_std_ratio"] == 1000
+    cells = {name: sum(int(r["observed_floor_cells_frontend"]) for r in read_rows(out))
+             for name, out in (("default", run), ("loose", tmp_path))}
+    assert cells["loose"] > cells["default"]
+    assert (loose["agreement"]["iou_observed_floor"][0]
+            > default["agreement"]["iou_observed_floor"][0])
+
+
+def test_a_bad_outlier_ratio_names_the_flag(tmp_path, capsys):
+    assert e2e(tmp_path / "out", "--outlier-std-ratio", "0") == 2
+    assert "--outlier-std-ratio" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def test_unknown_method_is_a_clean_error(tmp_path, capsys):
     assert main(["e2e", "--from", "procedural", "--scenes", "1", "--methods", "nope",
                  "--out", str(tmp_path), "--quiet"]) == 2

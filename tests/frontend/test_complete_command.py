@@ -186,6 +186,8 @@ BAD_INPUTS = {
     "unknown method": ("depth", ["--intrinsics", *INTRINSICS, "--method", "magic"],
                        ["--method", "unknown method 'magic'"]),
     "rejected frame": ("wall", ["--intrinsics", *INTRINSICS], ["frame rejected"]),
+    "negative outlier ratio": ("depth", ["--intrinsics", *INTRINSICS, "--outlier-std-ratio",
+                                         "-1"], ["--outlier-std-ratio", "must be a number > 0"]),
 }
 
 

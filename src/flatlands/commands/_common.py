@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 from types import ModuleType
+from typing import Any
 
 from flatlands.errors import FlatLandsDataError
 from flatlands.io.release import DEFAULT_OOD_SOURCES
@@ -68,3 +69,24 @@ def report_module(name: str) -> ModuleType:
             raise
         raise FlatLandsDataError(error.name, "not installed: pip install 'flatlands[report]'"
                                  ) from error
+
+
+def add_outlier_argument(parser: argparse.ArgumentParser) -> None:
+    """``--outlier-std-ratio R`` of the front end's statistical outlier removal."""
+    parser.add_argument("--outlier-std-ratio", type=float, default=None, metavar="R",
+                        help="front end: drop floor points whose mean neighbour distance exceeds "
+                        "the mean by R standard deviations (default: 1.5, the paper's; larger "
+                        "keeps more of the sparse far floor)")
+
+
+def frontend_config(args: argparse.Namespace, **settings: Any) -> Any:
+    """The front end's :class:`~flatlands.frontend.pipeline.FrontEndConfig` from ``settings``
+    and ``--outlier-std-ratio``; a bad value is refused naming the flag."""
+    from flatlands.frontend.pipeline import FrontEndConfig  # the frontend extra, imported late
+
+    if getattr(args, "outlier_std_ratio", None) is not None:
+        settings["outlier_std_ratio"] = args.outlier_std_ratio
+    try:
+        return FrontEndConfig(**settings)
+    except ValueError as error:
+        raise FlatLandsDataError("--outlier-std-ratio", str(error)) from error

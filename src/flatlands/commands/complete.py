@@ -30,7 +30,11 @@ from pathlib import Path
 from typing import Any
 
 from flatlands.atomic import atomic_write_json
-from flatlands.commands._common import add_method_arguments
+from flatlands.commands._common import (
+    add_method_arguments,
+    add_outlier_argument,
+    frontend_config,
+)
 from flatlands.errors import FlatLandsDataError
 
 IMAGE_SUFFIXES: tuple[str, ...] = (".jpg", ".jpeg", ".png")
@@ -71,6 +75,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--range", type=float, default=None, metavar="M", dest="range_m",
                         help="valid region V: the disc of this radius (metres) around the "
                         "camera (default: the whole 10 m map)")
+    add_outlier_argument(parser)
     parser.add_argument("--device", default=None,
                         help="cpu, cuda, cuda:1 for the models (default: CUDA if available)")
     parser.add_argument("--overwrite", action="store_true",
@@ -184,11 +189,10 @@ def _device(args: argparse.Namespace) -> str:
 
 def _build_context(args: argparse.Namespace) -> tuple[Context, float]:
     from flatlands.frontend.bev import BEVConfig
-    from flatlands.frontend.pipeline import FrontEndConfig
 
     floor = args.floor or ("geometric" if args.depth is not None else "segformer")
     _check_arguments(args, floor)
-    config = FrontEndConfig(seed=args.seed)
+    config = frontend_config(args, seed=args.seed)
     if args.range_m is not None:
         config = replace(config, bev=BEVConfig(range_m=args.range_m))
     method = _build_method(args)

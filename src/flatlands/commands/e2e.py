@@ -7,6 +7,7 @@ import dataclasses
 
 from flatlands.build.plan import SOURCE_KINDS
 from flatlands.build.runner import BuildConfig
+from flatlands.commands._common import add_outlier_argument, frontend_config
 from flatlands.evaluation.end_to_end import (
     DEFAULT_PER_SCENE,
     FLOOR_SOURCES,
@@ -52,6 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--floor", choices=FLOOR_SOURCES, default="labels",
                         help="floor pixels from the rendered labels (a perfect segmenter, "
                         "default) or the front end's geometric segmenter")
+    add_outlier_argument(parser)
     parser.add_argument("--batch-size", type=int, default=16,
                         help="observations per method call (default: 16)")
     parser.add_argument("--out", required=True, help="output folder")
@@ -79,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
                         source_options=options,
                         synthesis=dataclasses.replace(SynthesisConfig(), **synthesis))
     config = EndToEndConfig(build=build, methods=methods, samples=args.samples,
-                            floor=args.floor, batch_size=args.batch_size)
+                            floor=args.floor, batch_size=args.batch_size,
+                            frontend=frontend_config(args))
     summary = run_end_to_end(config, args.out, progress=not args.quiet)
     counts, agreement = summary["counts"], summary["agreement"]
     print(f"{counts['accepted']} of {counts['observations']} observations accepted by the "
