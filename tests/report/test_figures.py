@@ -65,6 +65,13 @@ def camera_yellow(image: Image.Image) -> np.ndarray:
             & (rgb[..., 2] <= 70))
 
 
+def colour_pixels(image: Image.Image, hex_colour: str, tolerance: int = 10) -> int:
+    """Pixels within ``tolerance`` (per channel) of ``hex_colour``."""
+    rgb = np.asarray(image, dtype=np.int32)
+    target = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
+    return int((np.abs(rgb - target) <= tolerance).all(axis=-1).sum())
+
+
 def yellow_blobs(image: Image.Image) -> int:
     return int(ndimage.label(camera_yellow(image))[1])
 
@@ -273,8 +280,11 @@ def test_data_histograms_writes_a_png(tmp_path):
 def test_tier_proportions_writes_a_png(tmp_path):
     records = [{"tier": t, "ood": o} for t, o in
                [("easy", 0), ("easy", 1), ("learnable", 0), ("below_release", 0)]]
-    opened(tier_proportions(tmp_path / "tiers.png", records, dpi=DPI))
-    opened(tier_proportions(tmp_path / "none.png", [], dpi=DPI))
+    bars = opened(tier_proportions(tmp_path / "tiers.png", records, dpi=DPI))
+    empty = opened(tier_proportions(tmp_path / "none.png", [], dpi=DPI))
+    for group in ("ID", "OOD"):  # bars of both groups; the empty figure has the legend only
+        colour = figures.GROUP_COLOURS[group]
+        assert colour_pixels(bars, colour) > 5 * colour_pixels(empty, colour)
 
 
 def summary(method: str, samples: int, ood: bool = True) -> dict:
@@ -289,12 +299,19 @@ def summary(method: str, samples: int, ood: bool = True) -> dict:
 def test_boundary_variance_writes_a_png(tmp_path):
     summaries = [summary("unet (unet)", 1), summary("diffusion (ema)", 4),
                  summary("fm_xattn (ema) [s 2]", 8)]
-    opened(boundary_variance(tmp_path / "boundary.png", summaries, dpi=DPI))
+    image = opened(boundary_variance(tmp_path / "boundary.png", summaries, dpi=DPI))
+    colours = method_colours(["unet", "diffusion", "fm_xattn"])
+    assert colour_pixels(image, colours["diffusion"]) > 50  # its bars
+    assert colour_pixels(image, colours["fm_xattn"]) > 50
+    assert colour_pixels(image, colours["unet"]) == 0  # K = 1: no variance, no bar
 
 
 def test_boundary_variance_with_only_deterministic_methods(tmp_path):
-    opened(boundary_variance(tmp_path / "boundary.png",
-                             [summary("unet (unet)", 1), summary("lama (lama)", 1)], dpi=DPI))
+    image = opened(boundary_variance(tmp_path / "boundary.png",
+                                     [summary("unet (unet)", 1), summary("lama (lama)", 1)],
+                                     dpi=DPI))
+    colours = method_colours(["unet", "lama"])
+    assert colour_pixels(image, colours["unet"]) == colour_pixels(image, colours["lama"]) == 0
 
 
 def test_k_sensitivity_with_and_without_ood(tmp_path):
