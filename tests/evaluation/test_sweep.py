@@ -5,29 +5,15 @@ from __future__ import annotations
 import json
 
 import pytest
-import torch
 
 from flatlands.cli import main
 from flatlands.evaluation.runner import load_summary
-from flatlands.training.checkpoint import save_model
-from flatlands.training.objectives.generative import FlowMatchingConfig, FlowMatchingObjective
-
-TINY = dict(base_channels=8, channel_multipliers=(1, 2, 2, 2), blocks_per_level=1,
-            norm_groups=4, attention_heads=2, encoder_channels=8)
 
 
 @pytest.fixture(scope="module")
-def run_folder(tmp_path_factory):
-    torch.manual_seed(0)
-    objective = FlowMatchingObjective(FlowMatchingConfig(**TINY))
-    modules = objective.build_modules()
-    with torch.no_grad():
-        for name, parameter in modules["generator"].named_parameters():
-            if name.endswith("weight") and torch.count_nonzero(parameter) == 0:
-                torch.nn.init.normal_(parameter, std=0.2)
-    folder = tmp_path_factory.mktemp("fm_run")
-    save_model(folder / "best", objective, modules, resolution=32)
-    return folder
+def run_folder(sampler_runs):
+    """A tiny random flow-matching training run (tests/conftest.py)."""
+    return sampler_runs / "flow_matching"
 
 
 def test_guidance_sweep_writes_one_evaluation_per_scale_and_a_table(release, run_folder,

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from PIL import Image
 
 from flatlands.cli import main
@@ -215,29 +214,6 @@ def test_runs_table_names_what_produced_each_row(report, evaluations):
     assert entry["K"] == "3" and entry["seed"] == "0"
     assert entry["observations"] == "test split (N = 7)"
     assert row_of(runs, "all_floor")["checkpoint"] == "–"
-
-
-@pytest.fixture(scope="module")
-def sampler_runs(tmp_path_factory) -> Path:
-    """RUNS/flow_matching: a tiny random flow-matching model (32 x 32)."""
-    from flatlands.training.checkpoint import save_model
-    from flatlands.training.objectives.generative import (
-        FlowMatchingConfig,
-        FlowMatchingObjective,
-    )
-
-    torch.manual_seed(0)
-    objective = FlowMatchingObjective(FlowMatchingConfig(
-        base_channels=8, channel_multipliers=(1, 2, 2, 2), blocks_per_level=1, norm_groups=4,
-        attention_heads=2, encoder_channels=8))
-    modules = objective.build_modules()
-    with torch.no_grad():  # zero-initialised output layers would give one sample for all seeds
-        for name, parameter in modules["generator"].named_parameters():
-            if name.endswith("weight") and torch.count_nonzero(parameter) == 0:
-                torch.nn.init.normal_(parameter, std=0.2)
-    runs = tmp_path_factory.mktemp("runs")
-    save_model(runs / "flow_matching" / "best", objective, modules, resolution=32)
-    return runs
 
 
 def test_benchmark_sweeps_the_samplers_guidance_with_the_given_steps(report_release,
