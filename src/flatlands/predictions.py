@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from flatlands.atomic import atomic_write, atomic_write_json
 from flatlands.errors import FlatLandsDataError
+from flatlands.files import atomic_write, atomic_write_json
 from flatlands.observation import Observation
 
 INFO_FILE = "predictions.json"

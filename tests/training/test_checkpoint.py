@@ -127,7 +127,7 @@ def test_a_kill_between_the_two_renames_is_recovered(tmp_path):
     save_model(run / "last", objective, modules, 16, extra={"step": 9})
     # the state after `last -> .last.retired-*` and before `staging -> last`
     (run / "last").rename(run / ".last.retired-0123456789ab")
-    (run / ".last.staging-ba9876543210").mkdir()
+    (run / ".last.partial-ba9876543210").mkdir()
     assert resolve_model_folder(run) == run / "last"
     assert json.loads((run / "last" / CONFIG_FILE).read_text())["step"] == 9
     assert sorted(path.name for path in run.iterdir()) == ["last"]

@@ -28,7 +28,6 @@ from typing import Any
 
 from tqdm import tqdm
 
-from flatlands.atomic import atomic_write_json, atomic_write_text
 from flatlands.build.plan import (
     SceneSpec,
     assign_splits,
@@ -37,6 +36,7 @@ from flatlands.build.plan import (
 )
 from flatlands.build.stats import render_stats, summarize_markers
 from flatlands.errors import FlatLandsDataError
+from flatlands.files import atomic_write_json, atomic_write_text
 from flatlands.io.release import SPLIT_FOLDERS, write_observation
 from flatlands.scenes.scene import BEVScene
 from flatlands.synthesis.config import SynthesisConfig

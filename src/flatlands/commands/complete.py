@@ -29,13 +29,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from flatlands.atomic import atomic_write_json
 from flatlands.commands._common import (
     add_method_arguments,
     add_outlier_argument,
     frontend_config,
 )
 from flatlands.errors import FlatLandsDataError
+from flatlands.files import atomic_write_json
 
 IMAGE_SUFFIXES: tuple[str, ...] = (".jpg", ".jpeg", ".png")
 """Images batch mode picks up (case-insensitive)."""

@@ -15,7 +15,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from flatlands.atomic import atomic_write_json
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.end_to_end import MethodSpec
 from flatlands.evaluation.multi_solution import (
@@ -27,6 +26,7 @@ from flatlands.evaluation.multi_solution import (
 from flatlands.evaluation.runner import evaluate
 from flatlands.evaluation.sources import method_source
 from flatlands.evaluation.sweep import sweep
+from flatlands.files import atomic_write_json
 from flatlands.io.data import open_observations
 from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.methods import create_method, method_classes

@@ -29,10 +29,7 @@ Everything written is deterministic for a given seed except the JSON's ``timings
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
-import math
 import re
 import time
 from collections import Counter
@@ -44,13 +41,19 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from flatlands.atomic import atomic_write_json, atomic_write_text
 from flatlands.build.plan import assign_splits, enumerate_scenes
 from flatlands.build.runner import BuildConfig, load_scenes, scene_seed, source_config
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.scoring import score_batch
 from flatlands.evaluation.sources import MethodSamples, method_source
 from flatlands.evaluation.tables import summarize
+from flatlands.files import (
+    atomic_write_json,
+    atomic_write_text,
+    csv_text,
+    format_stat,
+    nan_to_none,
+)
 from flatlands.frontend.pipeline import FrameObservation, FrontEndConfig, observe_frame
 from flatlands.frontend.render import LabelSegmenter, render_view, scene_mesh
 from flatlands.frontend.validity import FrontEndError
@@ -428,7 +431,7 @@ def run_end_to_end(config: EndToEndConfig, out: str | Path, *,
     }
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / CSV_FILE, _csv_text(rows))
-    atomic_write_json(out / JSON_FILE, _nan_to_none(summary))
+    atomic_write_json(out / JSON_FILE, nan_to_none(summary))
     atomic_write_text(out / MARKDOWN_FILE, render_markdown(summary))
     return summary
 
@@ -443,38 +446,8 @@ def csv_columns() -> list[str]:
             *(f"pipeline_{c}" for c in SCORE_COLUMNS)]
 
 
-def _csv_value(value: Any) -> str:
-    if isinstance(value, float):
-        return "" if math.isnan(value) else repr(value)
-    return str(value)
-
-
 def _csv_text(rows: Sequence[dict[str, Any]]) -> str:
-    columns = csv_columns()
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(columns)
-    for row in rows:
-        writer.writerow([_csv_value(row[c]) for c in columns])
-    return buffer.getvalue()
-
-
-def _nan_to_none(value: Any) -> Any:
-    if isinstance(value, float) and math.isnan(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _nan_to_none(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_nan_to_none(v) for v in value]
-    return value
-
-
-def format_stat(stat: Sequence[float], digits: int = 3) -> str:
-    """``[mean, std]`` as ``"mean ± std"`` (``–`` when the mean is not finite)."""
-    mean, spread = float(stat[0]), float(stat[1])
-    if not math.isfinite(mean):
-        return "–"
-    return f"{mean:.{digits}f} ± {spread:.{digits}f}"
+    return csv_text(csv_columns(), rows)
 
 
 AGREEMENT_LABELS: dict[str, tuple[str, int]] = {

@@ -35,8 +35,6 @@ as the paper's table does) and is scored with :func:`flatlands.metrics.multi_sol
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import re
@@ -48,8 +46,14 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from flatlands.atomic import atomic_write, atomic_write_json, atomic_write_text
 from flatlands.errors import FlatLandsDataError
+from flatlands.files import (
+    atomic_write,
+    atomic_write_json,
+    atomic_write_text,
+    csv_text,
+    format_stat,
+)
 from flatlands.grid import area_pool
 from flatlands.methods import CompletionMethod, observation_seed
 from flatlands.metrics import (
@@ -700,13 +704,7 @@ def _method_summary(label: str, k: int, rows: Sequence[dict[str, Any]]) -> dict[
 
 
 def _csv_text(rows: Sequence[dict[str, Any]]) -> str:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(CSV_COLUMNS)
-    for row in rows:
-        writer.writerow([repr(row[c]) if isinstance(row[c], float) else row[c]
-                         for c in CSV_COLUMNS])
-    return buffer.getvalue()
+    return csv_text(CSV_COLUMNS, rows)
 
 
 def load_study(out: str | Path) -> dict[str, Any]:
@@ -726,11 +724,6 @@ def load_study(out: str | Path) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- the table
-
-
-def _cell(stat: Sequence[float], digits: int, several: bool) -> str:
-    mean, spread = float(stat[0]), float(stat[1])
-    return f"{mean:.{digits}f} ± {spread:.{digits}f}" if several else f"{mean:.{digits}f}"
 
 
 def render_study(summary: dict[str, Any]) -> str:
@@ -759,7 +752,8 @@ def render_study(summary: dict[str, Any]) -> str:
             if name == "diversity" and method["samples"] == 1:
                 cells.append("–")
             else:
-                cells.append(_cell(method[name], 2 if name == "coverage" else 3, several))
+                digits = 2 if name == "coverage" else 3
+                cells.append(format_stat(method[name], digits, spread=several))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -12,21 +12,24 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import json
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
-from flatlands.atomic import atomic_write_json, atomic_write_text
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.scoring import ATTRIBUTE_COLUMNS, METRIC_COLUMNS, score_batch
 from flatlands.evaluation.sources import MethodSamples, PredictionSamples
 from flatlands.evaluation.tables import render_tables, summarize
+from flatlands.files import (
+    atomic_write_json,
+    atomic_write_text,
+    csv_text,
+    nan_to_none,
+    none_to_nan,
+)
 from flatlands.io.data import open_observations
 from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.predictions import write_prediction
@@ -42,26 +45,6 @@ GALLERY_SIZE = 8
 SampleSource = MethodSamples | PredictionSamples
 
 
-def _nan_to_none(value: Any) -> Any:
-    if isinstance(value, float) and math.isnan(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _nan_to_none(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_nan_to_none(v) for v in value]
-    return value
-
-
-def _none_to_nan(value: Any) -> Any:
-    if value is None:
-        return float("nan")
-    if isinstance(value, dict):
-        return {k: _none_to_nan(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_none_to_nan(v) for v in value]
-    return value
-
-
 def load_summary(out: str | Path) -> dict[str, Any]:
     """Read ``OUT/summary.json`` (missing values come back as NaN)."""
     path = Path(out) / SUMMARY_FILE
@@ -70,7 +53,7 @@ def load_summary(out: str | Path) -> dict[str, Any]:
             path, "no summary.json: not a finished `flatlands evaluate` output"
         )
     try:
-        return _none_to_nan(json.loads(path.read_text()))
+        return none_to_nan(json.loads(path.read_text()))
     except json.JSONDecodeError as error:
         raise FlatLandsDataError(path, f"broken JSON: {error}") from error
 
@@ -95,19 +78,9 @@ def _check_run(out: Path, settings: dict[str, Any], overwrite: bool) -> None:
 
 def _csv_text(records: Sequence[dict[str, Any]], samples: int) -> str:
     columns = [*ATTRIBUTE_COLUMNS, *METRIC_COLUMNS, *[f"best_of_{k + 1}" for k in range(samples)]]
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(columns)
-    for record in records:
-        row = {**record, **{f"best_of_{k + 1}": v for k, v in enumerate(record["best_of_k"])}}
-        writer.writerow([_csv_value(row[c]) for c in columns])
-    return buffer.getvalue()
-
-
-def _csv_value(value: Any) -> str:
-    if isinstance(value, float):
-        return "" if math.isnan(value) else repr(value)
-    return str(value)
+    rows = ({**record, **{f"best_of_{k + 1}": v for k, v in enumerate(record["best_of_k"])}}
+            for record in records)
+    return csv_text(columns, rows)
 
 
 def subset_indices(total: int, limit: int | None, every: int) -> list[int]:
@@ -192,9 +165,9 @@ def evaluate(
             for i, obs in enumerate(batch):
                 if start + i < gallery:  # skipped invalid ones only shift the gallery
                     write_prediction(out / GALLERY_DIR, obs.obs_id, samples[i])
-            atomic_write_json(part, _nan_to_none(
+            atomic_write_json(part, nan_to_none(
                 {"records": batch_records, "skipped": batch_skipped}))
-        records.extend(_none_to_nan(batch_records))
+        records.extend(none_to_nan(batch_records))
         skipped.extend(batch_skipped)
         bar.update(min(start + batch_size, count) - start)
     bar.close()
@@ -206,7 +179,7 @@ def evaluate(
     summary["skipped_invalid"] = len(skipped)
     summary["settings"] = settings
     atomic_write_text(out / CSV_FILE, _csv_text(records, samples))
-    atomic_write_json(out / SUMMARY_FILE, _nan_to_none(summary))
+    atomic_write_json(out / SUMMARY_FILE, nan_to_none(summary))
     atomic_write_text(out / TABLES_FILE, render_tables([summary]))
     return summary
 
@@ -222,5 +195,5 @@ def compare(outputs: Sequence[str | Path], out: str | Path | None = None) -> str
     if out is not None:
         out = Path(out)
         atomic_write_text(out / TABLES_FILE, text)
-        atomic_write_json(out / SUMMARY_FILE, _nan_to_none(summaries))
+        atomic_write_json(out / SUMMARY_FILE, nan_to_none(summaries))
     return text

@@ -12,12 +12,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from flatlands.atomic import atomic_write_json, atomic_write_text
-from flatlands.evaluation.runner import _nan_to_none, evaluate
+from flatlands.evaluation.runner import evaluate
 from flatlands.evaluation.sources import method_source
 from flatlands.evaluation.tables import GROUPS
+from flatlands.files import atomic_write_json, atomic_write_text, format_stat, nan_to_none
 
 SWEEP_PARAMETERS: tuple[str, ...] = ("guidance", "steps")
 SWEEP_TABLE = "sweep.md"
@@ -27,10 +25,6 @@ SWEEP_JSON = "sweep.json"
 def value_folder(out: str | Path, parameter: str, value: float | int) -> Path:
     """Where the evaluation of one sweep value goes: ``OUT/guidance_2`` or ``OUT/steps_25``."""
     return Path(out) / f"{parameter}_{value:g}"
-
-
-def _cell(stat: list[float]) -> str:
-    return "–" if not np.isfinite(stat[0]) else f"{stat[0]:.3f} ± {stat[1]:.3f}"
 
 
 def sweep(
@@ -96,9 +90,9 @@ def render_sweep(rows: Sequence[dict[str, Any]], parameter: str) -> str:
         cells = []
         for group in GROUPS:
             stochastic, fidelity = summary["stochastic"][group], summary["fidelity"][group]
-            cells += [_cell(stochastic["iou_best"]), _cell(stochastic["mes"]),
-                      _cell(stochastic["iou_mean"]), _cell(stochastic["var"]),
-                      _cell(fidelity["umr"])]
+            cells += [format_stat(stochastic["iou_best"]), format_stat(stochastic["mes"]),
+                      format_stat(stochastic["iou_mean"]), format_stat(stochastic["var"]),
+                      format_stat(fidelity["umr"])]
         nfe = "–" if row["nfe"] is None else str(row["nfe"])
         lines.append("| " + " | ".join([f"{row['value']:g}", nfe, *cells]) + " |")
     return "\n".join(lines) + "\n"
@@ -108,7 +102,7 @@ def write_sweep(rows: Sequence[dict[str, Any]], parameter: str, out: str | Path)
     """Write ``OUT/sweep.md`` and ``OUT/sweep.json``."""
     out = Path(out)
     atomic_write_text(out / SWEEP_TABLE, render_sweep(rows, parameter))
-    atomic_write_json(out / SWEEP_JSON, _nan_to_none(
+    atomic_write_json(out / SWEEP_JSON, nan_to_none(
         {"parameter": parameter, "rows": [
             {"value": row["value"], "settings": row["settings"], "nfe": row["nfe"],
              "folder": str(value_folder(out, parameter, row["value"])),

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from flatlands.files import format_stat
 from flatlands.metrics import mean_std
 
 Record = dict[str, Any]
@@ -103,15 +104,6 @@ def summarize(records: Sequence[Record], method: str, samples: int) -> dict[str,
 # --- Markdown -------------------------------------------------------------------------------
 
 
-def _fmt(stat: Stat | float, std: bool = True) -> str:
-    mean, spread = (stat[0], stat[1]) if isinstance(stat, list) else (stat, float("nan"))
-    if not np.isfinite(mean):
-        return "–"
-    if std and np.isfinite(spread):
-        return f"{mean:.3f} ± {spread:.3f}"
-    return f"{mean:.3f}"
-
-
 def _sci(stat: Stat) -> str:
     return "–" if not np.isfinite(stat[0]) else f"{stat[0]:.2e}"
 
@@ -157,20 +149,20 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
     section(
         "Fidelity", "Mean ± std on M_eval; methods with K > 1 report the oracle best-of-K sample.",
         ["Method", "K", *[f"{g} {m}" for g in GROUPS for m in metric_heads]],
-        _rows(summaries, lambda s: [_fmt(s["fidelity"][g][m]) for g in GROUPS
+        _rows(summaries, lambda s: [format_stat(s["fidelity"][g][m]) for g in GROUPS
                                     for m in ("umr", "iou", "f1")]),
     )
     section(
         "Stochastic calibration", "MES: masked energy score; IoU_m: mean-of-K IoU; "
         "Var: mean per-cell variance on M_eval.",
         ["Method", "K", *[f"{g} {m}" for g in GROUPS for m in ("MES ↓", "IoU_m ↑", "Var")]],
-        _rows(summaries, lambda s: [_fmt(s["stochastic"][g][m]) for g in GROUPS
+        _rows(summaries, lambda s: [format_stat(s["stochastic"][g][m]) for g in GROUPS
                                     for m in ("mes", "iou_mean", "var")]),
     )
     section(
         "First-sample fidelity", "All test observations; the first sample of every method.",
         ["Method", "K", *metric_heads, "IoU_m ↑", "MES ↓"],
-        _rows(summaries, lambda s: [_fmt(s["first_sample"][m], std=False)
+        _rows(summaries, lambda s: [format_stat(s["first_sample"][m], spread=False)
                                     for m in ("umr", "iou", "f1", "iou_mean", "mes")]),
     )
     tier_names = [f"{t}-{g}" for t, g in TIERS]
@@ -178,14 +170,15 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
     section(
         "Per tier: fidelity", f"Easy: r_cond > 0.20; Learnable: 0.10 <= r_cond <= 0.20. {sizes}.",
         ["Method", "K", *[f"{name} {m}" for name in tier_names for m in ("IoU ↑", "F1 ↑")]],
-        _rows(summaries, lambda s: [_fmt(s["tiers"][name][m], std=False)
+        _rows(summaries, lambda s: [format_stat(s["tiers"][name][m], spread=False)
                                     for name in tier_names for m in ("iou", "f1")]),
     )
     section(
         "Per tier: stochastic calibration", "MES, best-of-K IoU and Var per tier.",
         ["Method", "K", *[f"{name} {m}" for name in tier_names
                           for m in ("MES ↓", "IoU_b ↑", "Var")]],
-        _rows(summaries, lambda s: [_fmt(s["tiers"][name][m], std=False) for name in tier_names
+        _rows(summaries, lambda s: [format_stat(s["tiers"][name][m], spread=False)
+                                    for name in tier_names
                                     for m in ("mes", "iou_best", "var")]),
     )
     sources = sorted({name for s in summaries for name in s["sources"]})
@@ -198,7 +191,7 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
             source_rows.append([
                 s["method"], str(s["samples"]), name + (" (OOD)" if entry["ood"] else ""),
                 str(entry["n"]),
-                *[_fmt(entry[m]) for m in ("umr", "iou", "f1", "mes", "iou_mean", "var")],
+                *[format_stat(entry[m]) for m in ("umr", "iou", "f1", "mes", "iou_mean", "var")],
             ])
     sections.append((
         "Per source data set", "Fidelity (best-of-K for K > 1) and stochastic summary.\n\n"
@@ -208,10 +201,10 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
     section(
         "Hard subset",
         f"r_cond <= 0.20 and floor prevalence < 0.50: N = {hard['n']} (ID {hard['n_id']}, "
-        f"OOD {hard['n_ood']}), mean r_cond {_fmt(hard['r_cond'], std=False)}, "
-        f"mean floor prevalence {_fmt(hard['floor_prevalence'], std=False)}.",
+        f"OOD {hard['n_ood']}), mean r_cond {format_stat(hard['r_cond'], spread=False)}, "
+        f"mean floor prevalence {format_stat(hard['floor_prevalence'], spread=False)}.",
         ["Method", "K", *metric_heads, "MES ↓", "IoU_b ↑", "IoU_m ↑", "Var"],
-        _rows(summaries, lambda s: [_fmt(s["hard"][m]) for m in
+        _rows(summaries, lambda s: [format_stat(s["hard"][m]) for m in
                                     ("umr", "iou", "f1", "mes", "iou_best", "iou_mean", "var")]),
     )
     max_k = max(s["samples"] for s in summaries)
@@ -219,7 +212,7 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
     for s in summaries:
         for g in GROUPS:
             curve = s["k_sensitivity"][g]
-            k_rows.append([s["method"], g, *[_fmt(curve[k]) if k < len(curve) else "–"
+            k_rows.append([s["method"], g, *[format_stat(curve[k]) if k < len(curve) else "–"
                                             for k in range(max_k)]])
     sections.append((
         "K-sensitivity", "Best-of-k IoU over the first k samples.\n\n"

@@ -21,11 +21,7 @@ at the end, so an error leaves nothing behind.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 import time
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,6 +30,7 @@ import numpy as np
 from PIL import Image
 
 from flatlands.errors import FlatLandsDataError
+from flatlands.files import folder_writer
 from flatlands.frontend.pipeline import FrameObservation
 from flatlands.frontend.rosmap_writer import write_ros_map
 from flatlands.grid import CAMERA_CELL, GRID_SIZE
@@ -144,21 +141,6 @@ def _check_out(out: Path, overwrite: bool) -> None:
         raise FlatLandsDataError(out, "output path exists and is not a folder")
 
 
-def _move_into_place(staging: Path, out: Path) -> None:
-    """Rename ``staging`` to ``out``, replacing an existing ``out``."""
-    if not out.exists():
-        os.replace(staging, out)
-        return
-    retired = out.parent / f".{out.name}.old-{uuid.uuid4().hex[:8]}"
-    os.replace(out, retired)
-    try:
-        os.replace(staging, out)
-    except BaseException:
-        os.replace(retired, out)
-        raise
-    shutil.rmtree(retired, ignore_errors=True)
-
-
 def write_outputs(
     out: str | Path,
     frame: FrameObservation,
@@ -186,9 +168,7 @@ def write_outputs(
     """
     out = Path(out)
     _check_out(out, overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    try:
+    with folder_writer(out) as staging:
         start = time.perf_counter()
         _binary_png(frame.observed_floor).save(staging / "observed_floor.png")
         _binary_png(frame.unobserved).save(staging / "unobserved.png")
@@ -209,8 +189,4 @@ def write_outputs(
         (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n",
                                               encoding="utf-8")
         _check_out(out, overwrite)  # another writer may have created it meanwhile
-        _move_into_place(staging, out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return summary

@@ -46,9 +46,6 @@ import json
 import math
 import os
 import re
-import shutil
-import tempfile
-import uuid
 import zipfile
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -62,6 +59,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from flatlands.errors import FlatLandsDataError
+from flatlands.files import folder_writer, json_default
 from flatlands.grid import CAMERA_CELL, CELL_SIZE_M, GRID_SIZE, HFOV_DEG, IMAGE_SIZE
 from flatlands.observation import MAP_NAMES, Observation, check_invariants
 from flatlands.quantities import difficulty, r_cond, upstream_tier
@@ -208,20 +206,6 @@ def decode_map(data: bytes, where: str, grid_size: int = GRID_SIZE) -> np.ndarra
 # --------------------------------------------------------------------------- metadata
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.floating):
-        return float(value)
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path | PurePosixPath):
-        return str(value)
-    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
-
-
 def encode_metadata(metadata: Mapping[str, Any], where: str) -> bytes:
     """``metadata.json`` bytes: UTF-8, indented, key order kept; NumPy scalars and arrays
     become JSON numbers and lists.
@@ -231,7 +215,7 @@ def encode_metadata(metadata: Mapping[str, Any], where: str) -> bytes:
     """
     try:
         text = json.dumps(metadata, indent=2, ensure_ascii=False, allow_nan=False,
-                          default=_json_default)
+                          default=json_default)
     except (TypeError, ValueError) as error:  # NaN/infinity, cycles, unknown types
         raise FlatLandsDataError(where, f"metadata cannot be written as JSON: {error}") from error
     return (text + "\n").encode("utf-8")
@@ -806,21 +790,6 @@ def _observation_files(observation: Observation, grid_size: int,
     return files
 
 
-def _temporary_sibling(target: Path) -> Path:
-    return target.parent / f".{target.name}.partial-{uuid.uuid4().hex[:12]}"
-
-
-def _swap_into_place(staging: Path, target: Path) -> None:
-    """Rename the finished folder ``staging`` to ``target``, retiring an existing one."""
-    if target.exists():
-        retired = _temporary_sibling(target)
-        target.rename(retired)
-        staging.rename(target)
-        shutil.rmtree(retired)
-    else:
-        staging.rename(target)
-
-
 def write_observation(
     observation: Observation,
     root: str | os.PathLike[str],
@@ -854,16 +823,9 @@ def write_observation(
     target = parent / folder_name(observation.obs_id)
     if target.exists() and not overwrite:
         raise FlatLandsDataError(target, "already exists (pass overwrite=True to replace it)")
-    parent.mkdir(parents=True, exist_ok=True)
-    staging = _temporary_sibling(target)
-    try:
-        staging.mkdir()
+    with folder_writer(target) as staging:
         for file_name, data in files.items():
             (staging / file_name).write_bytes(data)
-        _swap_into_place(staging, target)
-    finally:
-        if staging.exists():
-            shutil.rmtree(staging)
     return target
 
 
@@ -897,11 +859,9 @@ def write_release(
     if target.exists() and not overwrite and (not target.is_dir() or any(target.iterdir())):
         raise FlatLandsDataError(target, "already exists and is not empty "
                                          "(pass overwrite=True to replace it)")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
     counts: dict[str | None, int] = {}
     seen: set[str] = set()
-    try:
+    with folder_writer(target) as staging:
         for observation in observations:
             if observation.obs_id in seen:
                 raise FlatLandsDataError(observation.obs_id, "observation id written twice")
@@ -909,10 +869,6 @@ def write_release(
             write_observation(observation, staging, split_folder=split_folders,
                               grid_size=grid_size)
             counts[observation.split] = counts.get(observation.split, 0) + 1
-        _swap_into_place(staging, target)
-    finally:
-        if staging.exists():
-            shutil.rmtree(staging)
     return counts
 
 

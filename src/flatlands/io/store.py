@@ -66,8 +66,8 @@ import numpy as np
 from tqdm import tqdm
 
 from flatlands import __version__
-from flatlands.atomic import atomic_write_text
 from flatlands.errors import FlatLandsDataError, InvariantError
+from flatlands.files import atomic_write_text, json_default
 from flatlands.io.release import DEFAULT_OOD_SOURCES, SPLITS, Release, canonical_source
 from flatlands.observation import MAP_NAMES, Observation, check_invariants
 from flatlands.quantities import floor_prevalence, r_cond
@@ -134,18 +134,6 @@ class ObservationEntry:
     split: str | None
     source: str
     ood: bool
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return dict(value)
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, os.PathLike):
-        return os.fspath(value)
-    raise TypeError(f"{type(value).__name__} is not JSON-serialisable")
 
 
 class LazyMetadata(Mapping[str, Any]):
@@ -227,7 +215,7 @@ def _encode_record(obs: Observation) -> tuple[bytes, int]:
         layout, maps = _LAYOUT_FULL, obs.stacked()
     try:
         meta = json.dumps(obs.metadata, separators=(",", ":"), ensure_ascii=False,
-                          default=_json_default).encode("utf-8")
+                          default=json_default).encode("utf-8")
     except (TypeError, ValueError) as error:
         raise FlatLandsDataError(obs.obs_id,
                                  f"metadata is not JSON-serialisable: {error}") from None

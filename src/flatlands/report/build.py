@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import base64
 import re
-import shutil
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -20,12 +18,11 @@ from typing import Any
 import numpy as np
 
 from flatlands import metrics
-from flatlands.atomic import atomic_write_json, atomic_write_text
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.multi_solution import load_case, load_samples, load_study, render_study
-from flatlands.evaluation.runner import _nan_to_none
 from flatlands.evaluation.sweep import render_sweep
 from flatlands.evaluation.tables import observation_counts, table_sections
+from flatlands.files import atomic_write_json, atomic_write_text, folder_writer, nan_to_none
 from flatlands.io.data import open_observations
 from flatlands.observation import Observation
 from flatlands.report import figures
@@ -262,7 +259,7 @@ def _write_page(root: Path, found: Discovered, config: ReportConfig) -> dict[str
     manifest = {"title": config.title, "inputs": inputs, "figures": page.figures,
                 "notes": notes, "methods": [e.label for e in evaluations],
                 "summaries": summaries}
-    atomic_write_json(root / JSON_FILE, _nan_to_none(manifest))
+    atomic_write_json(root / JSON_FILE, nan_to_none(manifest))
     return manifest
 
 
@@ -300,16 +297,7 @@ def build_report(inputs: Sequence[str | Path], out: str | Path,
     found = discover(list(inputs))
     if not (found.evaluations or found.sweeps or found.studies):
         raise FlatLandsDataError(", ".join(map(str, inputs)), "nothing to report")
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with folder_writer(out) as staging:
         (staging / FIGURES_DIR).mkdir()
         manifest = _write_page(staging, found, config)
-        if out.exists():
-            shutil.rmtree(out)
-        staging.rename(out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return manifest

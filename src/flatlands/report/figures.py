@@ -33,7 +33,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator, NullFormatter
 
-from flatlands.atomic import atomic_write
+from flatlands.files import atomic_write
 from flatlands.grid import CAMERA_CELL, GRID_SIZE
 
 Colour = tuple[float, float, float]

@@ -9,18 +9,14 @@ A model folder holds::
 A training run folder holds ``best/`` (peak validation micro-IoU) and ``last/`` (latest),
 each a model folder; :func:`load_model` accepts either a model folder or a run folder.
 
-Writes are atomic: a folder is written beside its target under a hidden name and renamed
-into place; an existing target is first renamed aside (``.NAME.retired-*``) and removed
-after. A kill between those two renames leaves only the retired copy, which
-:func:`resolve_model_folder` and :func:`recover_folder` restore.
+Writes are atomic (:func:`flatlands.files.write_folder_atomic`); a kill between the two
+renames of a replacement leaves only the retired copy, which :func:`resolve_model_folder`
+restores (:func:`flatlands.files.recover_folder`).
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +26,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from flatlands.files import recover_folder, write_folder_atomic
 from flatlands.training.config import TrainConfig, model_config_from_dict, model_config_to_dict
 from flatlands.training.objective import Objective, get_objective
 
@@ -63,61 +60,6 @@ class LoadedModel:
     def generator(self) -> nn.Module:
         """The network used at inference."""
         return self.modules["generator"]
-
-
-def _staging(target: Path) -> Path:
-    return target.parent / f".{target.name}.staging-{uuid.uuid4().hex[:12]}"
-
-
-def _retired_copies(target: Path) -> list[Path]:
-    return sorted(target.parent.glob(f".{target.name}.retired-*"))
-
-
-def recover_folder(target: Path) -> None:
-    """If ``target`` is missing but a retired complete copy is beside it (a kill between the
-    two renames of :func:`write_folder_atomic`), rename it back. Remove stale staging copies."""
-    target = Path(target)
-    if not target.parent.is_dir():
-        return
-    retired = _retired_copies(target)
-    if not target.exists() and retired:
-        retired[-1].rename(target)
-        retired = retired[:-1]
-    for stale in [*retired, *target.parent.glob(f".{target.name}.staging-*")]:
-        shutil.rmtree(stale, ignore_errors=True)
-
-
-def write_folder_atomic(target: Path, files: Mapping[str, Any]) -> Path:
-    """Write a folder of files atomically.
-
-    Args:
-        target: the folder to (re)place.
-        files: file name -> writer, a callable taking the file's path (it writes the file).
-
-    Returns:
-        ``target``.
-    """
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    staging = _staging(target)
-    staging.mkdir()
-    try:
-        for name, write in files.items():
-            write(staging / name)
-        for path in staging.iterdir():  # data on disk before the rename makes it visible
-            with open(path, "rb") as stream:
-                os.fsync(stream.fileno())
-        if target.exists():
-            retired = target.parent / f".{target.name}.retired-{uuid.uuid4().hex[:12]}"
-            target.rename(retired)
-            staging.rename(target)
-            shutil.rmtree(retired)
-        else:
-            staging.rename(target)
-    finally:
-        if staging.exists():
-            shutil.rmtree(staging)
-    return target
 
 
 def module_state(modules: Mapping[str, nn.Module]) -> dict[str, torch.Tensor]:
