@@ -114,7 +114,7 @@ def quality(args: argparse.Namespace) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from flatlands.evaluation.sweep import sweep
+    from flatlands.workflows.sweep import sweep
 
     if args.runs is None or args.data is None or args.out is None:
         raise SystemExit("quality needs --runs, --data and --out")

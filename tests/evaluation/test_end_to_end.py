@@ -13,11 +13,11 @@ import pytest
 from flatlands.build.runner import BuildConfig
 from flatlands.cli import main
 from flatlands.errors import FlatLandsDataError
-from flatlands.evaluation import end_to_end
-from flatlands.evaluation.end_to_end import EndToEndConfig, MethodSpec, agreement
 from flatlands.frontend.validity import FrontEndError
 from flatlands.observation import Observation
 from flatlands.synthesis.config import SynthesisConfig
+from flatlands.workflows import end_to_end
+from flatlands.workflows.end_to_end import EndToEndConfig, MethodSpec, agreement
 
 SEED, SCENES, PER_SCENE = "7", "2", "3"  # this seed keeps 2 observations in each scene
 METHODS = ("all_floor", "nn_propagation")

@@ -31,6 +31,7 @@ from flatlands.evaluation import multi_solution as ms
 from flatlands.io.release import write_release
 from flatlands.methods import create_method, observation_seed
 from flatlands.observation import Observation
+from flatlands.workflows.multi_solution import run_study
 
 SIZE = 256
 
@@ -201,7 +202,7 @@ def methods():
 
 def test_run_study_scores_by_hand_and_resumes(room_case, tmp_path):
     out = tmp_path / "study"
-    summary = ms.run_study([room_case], methods(), out, samples=3, seed=5, progress=False)
+    summary = run_study([room_case], methods(), out, samples=3, seed=5, progress=False)
     rows = {row["method"]: row for row in summary["rows"]}
     # all_obstacle: no floor on M_eval, every solution has floor there -> all distances 1
     assert rows["all_obstacle"] == {"case": "room", "method": "all_obstacle", "K": 1,
@@ -245,18 +246,18 @@ def test_run_study_scores_by_hand_and_resumes(room_case, tmp_path):
     sample_file = ms.samples_path(out, "all_floor", "room")
     before = os.stat(sample_file).st_mtime_ns
     os.utime(sample_file, ns=(before - 10**9, before - 10**9))
-    again = ms.run_study([room_case], methods(), out, samples=3, seed=5, progress=False)
+    again = run_study([room_case], methods(), out, samples=3, seed=5, progress=False)
     assert os.stat(sample_file).st_mtime_ns == before - 10**9
     assert again["rows"] == summary["rows"]
     # ... and refuses another case under the same name
     other = ms.build_case(room_inputs()[:2], "room")
     with pytest.raises(FlatLandsDataError, match="different case"):
-        ms.run_study([other], methods(), out, progress=False)
+        run_study([other], methods(), out, progress=False)
 
 
 def test_stochastic_method_draws_k_seeded_samples(room_case, tmp_path):
     method = create_method("uniform_random")
-    summary = ms.run_study([room_case], [("uniform_random", method)], tmp_path, samples=2,
+    summary = run_study([room_case], [("uniform_random", method)], tmp_path, samples=2,
                            seed=3, progress=False)
     row = summary["rows"][0]
     assert row["K"] == 2 and summary["methods"][0]["samples"] == 2
@@ -270,7 +271,7 @@ def test_stochastic_method_draws_k_seeded_samples(room_case, tmp_path):
     assert row["diversity"] == pytest.approx(between, abs=1e-12)
     # a rerun with another K refuses the samples written with K = 2
     with pytest.raises(FlatLandsDataError, match="another run"):
-        ms.run_study([room_case], [("uniform_random", method)], tmp_path, samples=3, seed=3,
+        run_study([room_case], [("uniform_random", method)], tmp_path, samples=3, seed=3,
                      progress=False)
 
 

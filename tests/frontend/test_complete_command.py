@@ -245,7 +245,7 @@ def test_batch_folder_with_one_degenerate_frame(tmp_path, capsys):
 
 
 def test_batch_depth_matching_rule(tmp_path):
-    from flatlands.commands.complete import match_depth
+    from flatlands.workflows.complete import match_depth
 
     images, depths = tmp_path / "images", tmp_path / "depths"
     images.mkdir()

@@ -287,7 +287,7 @@ def test_train_cli_prints_the_config_and_writes_a_loadable_run(release, tmp_path
 def test_train_cli_lama_ensemble_trains_four_seeded_members(release, tmp_path, monkeypatch,
                                                             capsys):
     # the member recipe is swapped for the tiny one: the command's logic is what is tested
-    monkeypatch.setattr(train_command, "ENSEMBLE_MEMBER_METHOD", "tiny_loop_test")
+    monkeypatch.setattr(train_command, "MEMBER_METHOD", "tiny_loop_test")
     run = tmp_path / "ensemble"
     arguments = ["train", "--method", "lama_ensemble", "--data", str(release), "--out",
                  str(run), "--steps", "2", "--batch-size", "2", "--resolution", "16",

@@ -82,11 +82,6 @@ def add_outlier_argument(parser: argparse.ArgumentParser) -> None:
 def frontend_config(args: argparse.Namespace, **settings: Any) -> Any:
     """The front end's :class:`~flatlands.frontend.pipeline.FrontEndConfig` from ``settings``
     and ``--outlier-std-ratio``; a bad value is refused naming the flag."""
-    from flatlands.frontend.pipeline import FrontEndConfig  # the frontend extra, imported late
+    from flatlands.workflows.complete import front_end_config
 
-    if getattr(args, "outlier_std_ratio", None) is not None:
-        settings["outlier_std_ratio"] = args.outlier_std_ratio
-    try:
-        return FrontEndConfig(**settings)
-    except ValueError as error:
-        raise FlatLandsDataError("--outlier-std-ratio", str(error)) from error
+    return front_end_config(getattr(args, "outlier_std_ratio", None), **settings)

@@ -53,7 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    benchmark = report_module("flatlands.evaluation.benchmark")
+    benchmark = report_module("flatlands.workflows.benchmark")
 
     split = split_value(args.split)
     config = benchmark.BenchmarkConfig(

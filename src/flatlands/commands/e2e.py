@@ -8,7 +8,8 @@ import dataclasses
 from flatlands.build.plan import SOURCE_KINDS
 from flatlands.build.runner import BuildConfig
 from flatlands.commands._common import add_outlier_argument, frontend_config
-from flatlands.evaluation.end_to_end import (
+from flatlands.synthesis.config import SynthesisConfig
+from flatlands.workflows.end_to_end import (
     DEFAULT_PER_SCENE,
     FLOOR_SOURCES,
     MARKDOWN_FILE,
@@ -17,7 +18,6 @@ from flatlands.evaluation.end_to_end import (
     format_stat,
     run_end_to_end,
 )
-from flatlands.synthesis.config import SynthesisConfig
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -16,7 +16,8 @@ from flatlands.evaluation.sources import (
     check_sampler_options,
     method_source,
 )
-from flatlands.evaluation.sweep import SWEEP_PARAMETERS, render_sweep, sweep
+from flatlands.evaluation.sweep import SWEEP_PARAMETERS, render_sweep
+from flatlands.workflows.sweep import sweep
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

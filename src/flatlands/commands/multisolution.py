@@ -7,7 +7,6 @@ from collections.abc import Sequence
 
 from flatlands.commands._common import split_value
 from flatlands.errors import FlatLandsDataError
-from flatlands.evaluation.end_to_end import MethodSpec
 from flatlands.evaluation.multi_solution import (
     ACROSS_MAX_UNOBSERVED,
     CSV_FILE,
@@ -18,12 +17,13 @@ from flatlands.evaluation.multi_solution import (
     MultiSolutionCase,
     build_case,
     render_study,
-    run_study,
     select_groups,
 )
 from flatlands.evaluation.sources import method_source
 from flatlands.io.data import Observations, open_observations
 from flatlands.methods import CompletionMethod
+from flatlands.workflows.end_to_end import MethodSpec
+from flatlands.workflows.multi_solution import run_study
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -8,14 +8,10 @@ import os
 from pathlib import Path
 from typing import Any
 
-from flatlands.methods.lama_ensemble import MEMBER_SEEDS, member_folder
+from flatlands.methods.lama_ensemble import MEMBER_METHOD, MEMBER_SEEDS
 from flatlands.training.config import TrainConfig
 from flatlands.training.loop import build_objective, train
-
-ENSEMBLE_METHOD = "lama_ensemble"
-ENSEMBLE_MEMBER_METHOD = "lama"
-ENSEMBLE_SEEDS: tuple[int, ...] = MEMBER_SEEDS
-"""LaMa-Ensemble: four LaMa runs with these seeds, in ``RUN/member_<seed>``."""
+from flatlands.workflows.ensemble import ENSEMBLE_METHOD, train_ensemble
 
 _OVERRIDES: dict[str, str] = {
     "steps": "steps", "batch_size": "batch_size", "resolution": "resolution", "seed": "seed",
@@ -30,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Train a learned completion method on the train split of a release or "
         "packed store, validating on its val split by micro-IoU. Writes RUN/last (resumable), "
         "RUN/best and RUN/log.jsonl; rerunning the same command resumes. lama_ensemble trains "
-        f"four LaMa members (seeds {', '.join(map(str, ENSEMBLE_SEEDS))}) into RUN/member_SEED. "
+        f"four LaMa members (seeds {', '.join(map(str, MEMBER_SEEDS))}) into RUN/member_SEED. "
         "For several GPUs: torchrun --nproc_per_node G --no-python flatlands train ...",
     )
     parser.add_argument("--method", required=True,
@@ -107,8 +103,8 @@ def run(args: argparse.Namespace) -> int:
     ensemble = args.method == ENSEMBLE_METHOD
     if ensemble and "seed" in overrides:
         parser.error(f"{ENSEMBLE_METHOD} trains members with seeds "
-                     f"{', '.join(map(str, ENSEMBLE_SEEDS))}; drop --seed")
-    method = ENSEMBLE_MEMBER_METHOD if ensemble else args.method
+                     f"{', '.join(map(str, MEMBER_SEEDS))}; drop --seed")
+    method = MEMBER_METHOD if ensemble else args.method
     try:
         config = TrainConfig.preset(args.preset, method, **overrides)
         if args.model:
@@ -119,6 +115,6 @@ def run(args: argparse.Namespace) -> int:
     if not ensemble:
         _train_one(config, args, Path(args.out))
         return 0
-    for seed in ENSEMBLE_SEEDS:  # each member is an ordinary, resumable lama run
-        _train_one(config.replace(seed=seed), args, member_folder(args.out, seed))
+    train_ensemble(config, args.data, args.out,
+                   lambda member, folder: _train_one(member, args, folder))
     return 0

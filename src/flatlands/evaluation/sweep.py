@@ -1,4 +1,5 @@
-"""Sampler sweeps: one evaluation per guidance scale or step count, and one table.
+"""Sampler sweep folders: one evaluation per guidance scale or step count, and one table
+(:func:`flatlands.workflows.sweep.sweep` runs them).
 
 ``OUT/<parameter>_<value>/`` holds an ordinary ``flatlands evaluate`` output per value (each
 resumable on its own); ``OUT/sweep.md`` and ``OUT/sweep.json`` gather them: per value the
@@ -12,8 +13,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from flatlands.evaluation.runner import evaluate
-from flatlands.evaluation.sources import method_source
 from flatlands.evaluation.tables import GROUPS
 from flatlands.files import atomic_write_json, atomic_write_text, format_stat, nan_to_none
 
@@ -26,52 +25,6 @@ def value_folder(out: str | Path, parameter: str, value: float | int) -> Path:
     """Where the evaluation of one sweep value goes: ``OUT/guidance_2`` or ``OUT/steps_25``."""
     return Path(out) / f"{parameter}_{value:g}"
 
-
-def sweep(
-    data: str | Path,
-    method: str,
-    checkpoint: str | None,
-    parameter: str,
-    values: Sequence[float | int],
-    out: str | Path,
-    *,
-    samples: int = 4,
-    seed: int = 0,
-    fixed: dict[str, Any] | None = None,
-    method_options: dict[str, Any] | None = None,
-    **evaluate_options: Any,
-) -> list[dict[str, Any]]:
-    """Evaluate ``method`` once per value of ``parameter`` and write the sweep table.
-
-    Args:
-        data: release folder, zip or packed store.
-        method, checkpoint: the sampler and its training run.
-        parameter: ``guidance`` (scale s) or ``steps`` (sampler steps).
-        values: the values to try (e.g. 0.5 1 2 3 5, or 5 10 25 50).
-        out: sweep folder.
-        samples, seed: K and the run seed (the same noise for every value).
-        fixed: the other sampler option held fixed (e.g. ``{"steps": 50}``; None = default).
-        method_options: more constructor options (``device``, ``batch_size``).
-        **evaluate_options: passed to :func:`flatlands.evaluation.runner.evaluate`
-            (``split``, ``limit``, ``batch_size``, ``ood_sources``, ``progress``, ...).
-
-    Returns:
-        one row per value: ``{"value", "nfe", "summary"}``.
-    """
-    if parameter not in SWEEP_PARAMETERS:
-        raise ValueError(f"cannot sweep {parameter!r}; choose one of {SWEEP_PARAMETERS}")
-    if not values:
-        raise ValueError("no values to sweep")
-    rows: list[dict[str, Any]] = []
-    for value in values:
-        options = {**(fixed or {}), **(method_options or {}), parameter: value}
-        source = method_source(method, checkpoint, samples, seed, **options)
-        summary = evaluate(data, source, value_folder(out, parameter, value),
-                           **evaluate_options)
-        rows.append({"value": value, "settings": source.method.settings(),
-                     "nfe": getattr(source.method, "nfe", None), "summary": summary})
-    write_sweep(rows, parameter, out)
-    return rows
 
 
 def render_sweep(rows: Sequence[dict[str, Any]], parameter: str) -> str:

@@ -16,21 +16,21 @@ from pathlib import Path
 from typing import Any
 
 from flatlands.errors import FlatLandsDataError
-from flatlands.evaluation.end_to_end import MethodSpec
 from flatlands.evaluation.multi_solution import (
     ACROSS_MAX_UNOBSERVED,
     build_case,
-    run_study,
     select_groups,
 )
 from flatlands.evaluation.runner import evaluate
 from flatlands.evaluation.sources import method_source
-from flatlands.evaluation.sweep import sweep
 from flatlands.files import atomic_write_json
 from flatlands.io.data import open_observations
 from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.methods import create_method, method_classes
 from flatlands.report.config import ReportConfig
+from flatlands.workflows.end_to_end import MethodSpec
+from flatlands.workflows.multi_solution import run_study
+from flatlands.workflows.sweep import sweep
 
 PLAN_FILE = "benchmark.json"
 

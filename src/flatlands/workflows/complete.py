@@ -1,0 +1,402 @@
+"""One camera frame (or a folder of them) to K floor-map completions: the library side of
+``flatlands complete``.
+
+Per frame: the front end (:func:`flatlands.frontend.pipeline.observe_frame`) turns the
+image and its depth (given, or estimated by Depth Pro) into F_obs and U; a completion
+method draws K clamped completions; :func:`flatlands.frontend.outputs.write_outputs`
+writes the output folder.
+
+Batch mode (IMAGE is a folder): every ``.jpg``/``.jpeg``/``.png`` in it, sorted by name,
+goes to ``OUT/<image stem>/``. With ``--depth DIR``, the depth of image ``rgb_X.<ext>`` is
+the first file that exists of ``DIR/depth_X.png``, ``DIR/depth_X.npy``, ``DIR/rgb_X.png``,
+``DIR/rgb_X.npy``; of any other image ``S.<ext>`` it is ``DIR/S.png`` or ``DIR/S.npy``
+(the image file itself is never its own depth). Files that are some image's depth are not
+images (so RGB and depth may share one folder). A rejected frame is reported and the rest
+go on; ``OUT/frames.json`` lists every frame with its status (``completed``, ``rejected``:
+the front end's validity filter, ``error``: bad input), reason and timings.
+
+Seeds: a single frame's completions use ``--seed`` as is; in batch mode frame ``S`` uses
+``observation_seed(seed, S)`` (its image stem), so frames get independent samples and a
+frame's samples do not depend on the others. Both are recorded in ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from flatlands.errors import FlatLandsDataError
+from flatlands.files import atomic_write_json
+
+IMAGE_SUFFIXES: tuple[str, ...] = (".jpg", ".jpeg", ".png")
+"""Images batch mode picks up (case-insensitive)."""
+
+
+@dataclass(frozen=True)
+class CompleteTask:
+    """What ``flatlands complete`` was asked to do (its options, by the same names).
+
+    Attributes:
+        image: an RGB image, or a folder of them (batch mode).
+        out: the output folder.
+        method: registered completion method; ``checkpoint`` its model folder.
+        samples: K completions per frame (>= 1).
+        seed: run seed.
+        steps, guidance: sampler settings (None: the method's defaults).
+        depth: metric depth file (a folder in batch mode); None: Depth Pro estimates it.
+        depth_scale: stored depth units per metre (16-bit PNG depth).
+        intrinsics: pinhole ``(fx, fy, cx, cy)`` in pixels.
+        floor: ``segformer`` or ``geometric`` (None: geometric with a depth, else segformer).
+        depth_model, seg_model: Depth Pro / SegFormer model folders.
+        range_m: radius of the valid disc around the camera, metres (None: the whole map).
+        outlier_std_ratio: the front end's outlier rule (None: the paper's).
+        device: where the models run (None: CUDA when available).
+        overwrite: replace existing output folders.
+        quiet: no progress bar.
+    """
+
+    image: str
+    out: str
+    method: str
+    samples: int = 1
+    seed: int = 0
+    checkpoint: str | None = None
+    steps: int | None = None
+    guidance: float | None = None
+    depth: str | None = None
+    depth_scale: float | None = None
+    intrinsics: tuple[float, float, float, float] | None = None
+    floor: str | None = None
+    depth_model: str | None = None
+    seg_model: str | None = None
+    range_m: float | None = None
+    outlier_std_ratio: float | None = None
+    device: str | None = None
+    overwrite: bool = False
+    quiet: bool = False
+
+
+def front_end_config(outlier_std_ratio: float | None = None, **settings: Any) -> Any:
+    """The front end's :class:`~flatlands.frontend.pipeline.FrontEndConfig` from ``settings``
+    and an optional outlier rule; a bad value is refused naming ``--outlier-std-ratio``."""
+    from flatlands.frontend.pipeline import FrontEndConfig  # the frontend extra, imported late
+
+    if outlier_std_ratio is not None:
+        settings["outlier_std_ratio"] = outlier_std_ratio
+    try:
+        return FrontEndConfig(**settings)
+    except ValueError as error:
+        raise FlatLandsDataError("--outlier-std-ratio", str(error)) from error
+
+
+# ------------------------------------------------------------------ inputs
+def list_images(folder: Path) -> list[Path]:
+    """The images of a batch folder: visible ``.jpg``/``.jpeg``/``.png`` files, sorted."""
+    return sorted(path for path in folder.iterdir()
+                  if path.is_file() and not path.name.startswith(".")
+                  and path.suffix.lower() in IMAGE_SUFFIXES)
+
+
+def depth_candidates(image: Path, depth_dir: Path) -> list[Path]:
+    """Where the depth of ``image`` may be, in order (module doc)."""
+    stems = [image.stem]
+    if image.stem.startswith("rgb_"):
+        stems.insert(0, "depth_" + image.stem[len("rgb_"):])
+    return [depth_dir / f"{stem}{suffix}" for stem in stems for suffix in (".png", ".npy")]
+
+
+def match_depth(image: Path, depth_dir: Path) -> Path | None:
+    """The first existing depth candidate of ``image`` that is not the image itself."""
+    for candidate in depth_candidates(image, depth_dir):
+        if candidate.is_file() and not (image.exists() and candidate.samefile(image)):
+            return candidate
+    return None
+
+
+@dataclass
+class Context:
+    """What every frame of a run shares: task, models and the method (built once)."""
+
+    task: CompleteTask
+    floor: str
+    config: Any
+    method: Any
+    depth_model: Any = None
+    segmenter: Any = None
+
+
+def _intrinsics(task: CompleteTask, image: Path, width: int, height: int):
+    from flatlands.frontend.intrinsics import Intrinsics
+
+    if task.intrinsics is None:
+        return None
+    fx, fy, cx, cy = task.intrinsics
+    where = f"{image} (--intrinsics)"
+    try:
+        intrinsics = Intrinsics(fx=fx, fy=fy, cx=cx, cy=cy, width=width, height=height)
+    except ValueError as error:
+        raise FlatLandsDataError(where, str(error)) from error
+    if not (-0.5 <= cx <= width - 0.5 and -0.5 <= cy <= height - 0.5):
+        raise FlatLandsDataError(where, f"principal point ({cx:g}, {cy:g}) lies outside the "
+                                        f"{width} x {height} image")
+    return intrinsics
+
+
+def _check_arguments(task: CompleteTask, floor: str) -> None:
+    """Rules between options that hold for every frame (bad ones: exit 2)."""
+    if task.samples < 1:
+        raise FlatLandsDataError("--samples", f"K must be >= 1, got {task.samples}")
+    if task.depth_scale is not None and not (math.isfinite(task.depth_scale)
+                                             and task.depth_scale > 0):
+        raise FlatLandsDataError("--depth-scale", f"must be a number > 0, got "
+                                                  f"{task.depth_scale}")
+    if task.range_m is not None and not (math.isfinite(task.range_m) and task.range_m > 0):
+        raise FlatLandsDataError("--range", f"must be a number > 0, got {task.range_m}")
+    if task.depth is None and task.depth_model is None:
+        raise FlatLandsDataError(task.image, "no --depth given: needs --depth-model DIR "
+                                             "(Depth Pro) to estimate it")
+    if task.depth is not None and task.intrinsics is None and task.depth_model is None:
+        raise FlatLandsDataError(task.depth, "a given depth map needs --intrinsics FX FY CX CY "
+                                             "(or --depth-model to estimate them)")
+    if floor == "segformer" and task.seg_model is None:
+        raise FlatLandsDataError(task.image, "--floor segformer needs --seg-model DIR")
+    for option, folder in (("--depth-model", task.depth_model), ("--seg-model", task.seg_model)):
+        if folder is not None and not Path(folder).is_dir():
+            raise FlatLandsDataError(folder, f"{option} folder not found")
+    if task.checkpoint is not None and not Path(task.checkpoint).exists():
+        raise FlatLandsDataError(task.checkpoint, "--checkpoint not found")
+
+
+def _build_method(task: CompleteTask) -> Any:
+    from flatlands.evaluation.sources import check_sampler_options
+    from flatlands.methods import create_method, method_classes
+
+    options = {key: value for key, value in (("steps", task.steps),
+                                             ("guidance", task.guidance)) if value is not None}
+    cls = method_classes().get(task.method)
+    if cls is not None and cls.needs_checkpoint and task.device is not None:
+        options["device"] = task.device
+    try:
+        check_sampler_options(task.method, options)
+        return create_method(task.method, task.checkpoint, **options)
+    except (KeyError, ValueError) as error:
+        raise FlatLandsDataError("--method", str(error.args[0] if error.args else error)
+                                 ) from error
+
+
+def _device(task: CompleteTask) -> str:
+    if task.device is not None:
+        return task.device
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def _build_context(task: CompleteTask) -> tuple[Context, float]:
+    from flatlands.frontend.bev import BEVConfig
+
+    floor = task.floor or ("geometric" if task.depth is not None else "segformer")
+    _check_arguments(task, floor)
+    config = front_end_config(task.outlier_std_ratio, seed=task.seed)
+    if task.range_m is not None:
+        config = replace(config, bev=BEVConfig(range_m=task.range_m))
+    method = _build_method(task)
+    start = time.perf_counter()
+    context = Context(task=task, floor=floor, config=config, method=method)
+    if task.depth_model is not None:
+        from flatlands.frontend.depth_model import DepthProEstimator
+
+        context.depth_model = DepthProEstimator.from_folder(task.depth_model,
+                                                            device=_device(task))
+    if floor == "segformer":
+        from flatlands.frontend.segmentation import SegFormerFloorSegmenter
+
+        context.segmenter = SegFormerFloorSegmenter.from_folder(task.seg_model,
+                                                                device=_device(task))
+    return context, time.perf_counter() - start
+
+
+# ------------------------------------------------------------------ one frame
+def _load_frame(context: Context, image: Path, depth_path: Path | None):
+    from flatlands.frontend.depth_io import load_depth, load_rgb
+
+    rgb = load_rgb(image)
+    height, width = rgb.shape[:2]
+    intrinsics = _intrinsics(context.task, image, width, height)
+    depth = None
+    if depth_path is not None:
+        depth = load_depth(depth_path, context.task.depth_scale, expected_shape=(height, width))
+    return rgb, depth, intrinsics
+
+
+def _summary(context: Context, image: Path, depth_path: Path | None, frame: Any,
+             intrinsics_given: bool, frame_seed: int, timings: dict[str, float]
+             ) -> dict[str, Any]:
+    task = context.task
+    facts = frame.to_summary()
+    return {
+        "image": str(image),
+        "depth": str(depth_path) if depth_path is not None else None,
+        "depth_source": "file" if depth_path is not None else "depth model",
+        "depth_model": task.depth_model,
+        "floor": context.floor,
+        "seg_model": task.seg_model if context.floor == "segformer" else None,
+        "intrinsics": facts.pop("intrinsics"),
+        "intrinsics_source": "--intrinsics" if intrinsics_given else "depth model",
+        **{key: value for key, value in facts.items() if key != "timings"},
+        "method": task.method,
+        "checkpoint": task.checkpoint,
+        "method_settings": context.method.settings(),
+        "samples": task.samples,
+        "seed": task.seed,
+        "frame_seed": frame_seed,
+        "front_end_config": context.config.to_dict(),
+        "timings": timings,
+    }
+
+
+def _process(context: Context, image: Path, depth_path: Path | None, out: Path,
+             frame_seed: int) -> dict[str, Any]:
+    """Observe, complete and write one frame; returns its summary. Raises
+    :class:`FlatLandsDataError` (bad input) or :class:`FrontEndError` (rejected)."""
+    from flatlands.frontend.outputs import complete_observation, write_outputs
+    from flatlands.frontend.pipeline import observe_frame
+
+    start = time.perf_counter()
+    rgb, depth, intrinsics = _load_frame(context, image, depth_path)
+    loading = time.perf_counter() - start
+    try:
+        frame = observe_frame(rgb, depth, intrinsics, floor=context.floor,
+                              depth_model=context.depth_model, segmenter=context.segmenter,
+                              config=context.config)
+    except ValueError as error:
+        from flatlands.frontend.validity import FrontEndError
+
+        if isinstance(error, FrontEndError | FlatLandsDataError):
+            raise
+        raise FlatLandsDataError(image, str(error)) from error
+    start = time.perf_counter()
+    completion = complete_observation(frame, context.method, context.task.samples, frame_seed)
+    timings = {"loading": loading, **frame.timings, "completion": time.perf_counter() - start}
+    summary = _summary(context, image, depth_path, frame, intrinsics is not None, frame_seed,
+                       timings)
+    return write_outputs(out, frame, completion, rgb, summary,
+                         overwrite=context.task.overwrite)
+
+
+# ------------------------------------------------------------------ modes
+def _run_single(task: CompleteTask, image: Path) -> int:
+    from flatlands.frontend.validity import FrontEndError
+
+    depth_path = None
+    if task.depth is not None:
+        depth_path = Path(task.depth)
+        if depth_path.is_dir():
+            raise FlatLandsDataError(depth_path, "--depth must be a file when IMAGE is a file")
+        if not depth_path.is_file():
+            raise FlatLandsDataError(depth_path, "depth file not found")
+    out = Path(task.out)
+    if out.exists() and not task.overwrite:
+        raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
+                                      "replace it)")
+    context, model_loading = _build_context(task)
+    try:
+        summary = _process(context, image, depth_path, out, task.seed)
+    except FrontEndError as error:
+        raise FlatLandsDataError(image, str(error)) from error
+    print(f"wrote {out}: {summary['observed_floor_cells']} observed floor cells, "
+          f"{summary['unobserved_cells']} unobserved, K = {task.samples} "
+          f"(camera {summary['camera_height_m']:.2f} m above the floor, models loaded in "
+          f"{model_loading:.1f} s)")
+    return 0
+
+
+def _batch_frames(task: CompleteTask, folder: Path) -> list[tuple[Path, Path | None]]:
+    images = list_images(folder)
+    depth_dir = None
+    if task.depth is not None:
+        depth_dir = Path(task.depth)
+        if not depth_dir.is_dir():
+            raise FlatLandsDataError(depth_dir, "--depth must be a folder when IMAGE is a "
+                                                "folder (batch mode)")
+    depths = {image: match_depth(image, depth_dir) if depth_dir else None for image in images}
+    depth_files = {path.resolve() for path in depths.values() if path is not None}
+    frames = [(image, depths[image]) for image in images if image.resolve() not in depth_files]
+    if not frames:
+        raise FlatLandsDataError(folder, "no .jpg, .jpeg or .png image in the folder")
+    stems: dict[str, Path] = {}
+    for image, _ in frames:
+        if image.stem in stems:
+            raise FlatLandsDataError(folder, f"images {stems[image.stem].name} and {image.name} "
+                                             f"share the stem {image.stem!r} (outputs go to "
+                                             "OUT/<stem>/)")
+        stems[image.stem] = image
+    return frames
+
+
+def _run_batch(task: CompleteTask, folder: Path) -> int:
+    from tqdm import tqdm
+
+    from flatlands.frontend.validity import FrontEndError
+    from flatlands.methods import observation_seed
+
+    frames = _batch_frames(task, folder)
+    out = Path(task.out)
+    if out.exists() and not task.overwrite:
+        raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
+                                      "write into it)")
+    if out.exists() and not out.is_dir():
+        raise FlatLandsDataError(out, "output path exists and is not a folder")
+    context, model_loading = _build_context(task)
+    out.mkdir(parents=True, exist_ok=True)
+    records: list[dict[str, Any]] = []
+    report = {"images": str(folder), "depth": task.depth, "method": task.method,
+              "checkpoint": task.checkpoint, "samples": task.samples, "seed": task.seed,
+              "floor": context.floor, "model_loading_s": model_loading, "frames": records}
+    bar = tqdm(frames, desc="complete", unit="frame", disable=task.quiet)
+    for image, depth_path in bar:
+        record: dict[str, Any] = {"image": str(image),
+                                  "depth": None if depth_path is None else str(depth_path),
+                                  "output": None, "status": "completed", "reason": None,
+                                  "timings": {}}
+        start = time.perf_counter()
+        try:
+            if task.depth is not None and depth_path is None:
+                looked = ", ".join(path.name for path in depth_candidates(image,
+                                                                          Path(task.depth)))
+                raise FlatLandsDataError(image, f"no depth file in {task.depth} (looked for "
+                                                f"{looked})")
+            summary = _process(context, image, depth_path, out / image.stem,
+                               observation_seed(task.seed, image.stem))
+            record["output"] = str(out / image.stem)
+            record["timings"] = summary["timings"]
+        except FrontEndError as error:
+            record.update(status="rejected", reason=error.reason)
+        except FlatLandsDataError as error:
+            record.update(status="error", reason=str(error))
+        record["seconds"] = time.perf_counter() - start
+        if record["status"] != "completed":
+            bar.write(f"flatlands complete: {image.name}: {record['status']}: "
+                      f"{record['reason']}", file=sys.stderr)
+        records.append(record)
+        atomic_write_json(out / "frames.json", report)
+    counts = {status: sum(record["status"] == status for record in records)
+              for status in ("completed", "rejected", "error")}
+    print(f"{len(records)} frames: {counts['completed']} completed, {counts['rejected']} "
+          f"rejected, {counts['error']} with bad input; see {out / 'frames.json'}")
+    return 2 if counts["error"] else 0
+
+
+def complete(task: CompleteTask) -> int:
+    """Run ``flatlands complete`` (module doc); the exit status: 0, or 2 when a batch frame
+    had bad input."""
+    image = Path(task.image)
+    if image.is_dir():
+        return _run_batch(task, image)
+    if not image.is_file():
+        raise FlatLandsDataError(image, "image file or folder not found")
+    return _run_single(task, image)
