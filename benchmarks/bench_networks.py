@@ -24,9 +24,9 @@ import torch
 from torch import nn
 
 from flatlands.grid import GRID_SIZE
+from flatlands.inference.evidence import model_input
 from flatlands.networks import PConvUNet, PConvUNetConfig, UNet, UNetConfig
 from flatlands.training.config import TrainConfig
-from flatlands.training.objective import model_input
 
 
 def network_builders() -> dict[str, tuple[Callable[[str], nn.Module], str]]:

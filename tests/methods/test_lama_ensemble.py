@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 import torch
 
+from flatlands.inference.evidence import model_input, pool_evidence
 from flatlands.methods.lama_ensemble import MEMBER_SEEDS, LamaEnsemble, member_folder
 from flatlands.methods.registry import create_method
 from flatlands.networks.lama import LamaConfig
 from flatlands.training.checkpoint import save_model
-from flatlands.training.objective import model_input
 from flatlands.training.objectives.lama import LamaObjective
-from flatlands.training.pooling import pool_evidence
 
 RESOLUTION = 64
 

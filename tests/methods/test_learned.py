@@ -13,13 +13,14 @@ from torch import nn
 
 from flatlands.cli import main
 from flatlands.grid import upsample_nearest
+from flatlands.inference.evidence import model_input, pool_evidence
+from flatlands.inference.model_folder import load_model
 from flatlands.io.release import write_release
 from flatlands.methods import create_method, method_classes
 from flatlands.methods.learned import LearnedMethod
 from flatlands.observation import Observation
-from flatlands.training.checkpoint import load_model, save_model
-from flatlands.training.objective import Objective, model_input, register_objective
-from flatlands.training.pooling import pool_evidence
+from flatlands.training.checkpoint import save_model
+from flatlands.training.objective import Objective, register_objective
 
 
 @dataclass(frozen=True)

@@ -10,16 +10,17 @@ import torch
 from safetensors.torch import load_file
 from torch import nn
 
-from flatlands.training.checkpoint import (
+from flatlands.files import write_folder_atomic
+from flatlands.inference.evidence import model_input
+from flatlands.inference.model_folder import (
     CONFIG_FILE,
     WEIGHTS_FILE,
     load_model,
     resolve_model_folder,
-    save_model,
-    write_folder_atomic,
 )
+from flatlands.training.checkpoint import save_model
 from flatlands.training.config import TrainConfig
-from flatlands.training.objective import Objective, model_input, register_objective
+from flatlands.training.objective import Objective, register_objective
 
 
 @dataclass(frozen=True)
@@ -76,14 +77,14 @@ def test_round_trip_gives_identical_outputs(tmp_path):
                          model={"width": 5, "kernels": [5, 3]})
     folder = save_model(tmp_path / "model", objective, modules, 32, config, extra={"step": 5})
     loaded = load_model(folder)
-    assert loaded.resolution == 32 and loaded.config == config
-    assert loaded.objective.model_config == PairConfig(width=5, kernels=(5, 3))  # tuple again
+    assert loaded.resolution == 32 and TrainConfig.from_dict(loaded.train) == config
+    assert loaded.family.model_config == PairConfig(width=5, kernels=(5, 3))  # tuple again
     assert loaded.metadata["step"] == 5 and loaded.metadata["method"] == "tiny_checkpoint_test"
     assert all(not module.training for module in loaded.modules.values())
     inputs = (torch.rand(3, 1, 32, 32) > 0.5).float(), (torch.rand(3, 1, 32, 32) > 0.5).float()
     with torch.no_grad():
         expected = objective.predict(modules["generator"].eval(), *inputs)
-        assert torch.equal(loaded.objective.predict(loaded.generator, *inputs), expected)
+        assert torch.equal(loaded.family.predict(loaded.generator, *inputs), expected)
         critic_in = torch.rand(2, 1, 8, 8)
         assert torch.equal(loaded.modules["discriminator"](critic_in),
                            modules["discriminator"].eval()(critic_in))

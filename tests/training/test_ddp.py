@@ -19,11 +19,12 @@ import torch
 from safetensors.torch import load_file
 from torch import nn
 
+from flatlands.inference.evidence import model_input
 from flatlands.io.release import write_release
 from flatlands.observation import Observation
 from flatlands.training.config import TrainConfig
 from flatlands.training.loop import train
-from flatlands.training.objective import Objective, masked_bce, model_input, register_objective
+from flatlands.training.objective import Objective, masked_bce, register_objective
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,8 @@ import pytest
 import torch
 from torch import nn
 
-from flatlands.training.objective import masked_mse, model_input
+from flatlands.inference.evidence import model_input
+from flatlands.training.objective import masked_mse
 from flatlands.training.objectives.generative import (
     DiffusionConfig,
     DiffusionObjective,
@@ -195,7 +196,8 @@ def test_ema_is_the_sampling_network_and_follows_the_warmed_up_average(tmp_path)
     for a, s, o in zip(average.parameters(), start, online.parameters(), strict=True):
         torch.testing.assert_close(a, decay * s + (1 - decay) * o.detach())
     assert objective.ema_decay_at(1000) == 0.5
-    from flatlands.training.checkpoint import load_model, save_model
+    from flatlands.inference.model_folder import load_model
+    from flatlands.training.checkpoint import save_model
 
     save_model(tmp_path / "m", objective, modules, resolution=16)
     loaded = load_model(tmp_path / "m")

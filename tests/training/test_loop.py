@@ -16,10 +16,11 @@ from torch import nn
 from flatlands.cli import main
 from flatlands.commands import train as train_command
 from flatlands.dataset import FlatLandsDataset
+from flatlands.inference.evidence import model_input, pool_evidence, pool_targets
+from flatlands.inference.model_folder import load_model
 from flatlands.io.release import write_release
 from flatlands.metrics import micro_iou
 from flatlands.observation import Observation
-from flatlands.training.checkpoint import load_model
 from flatlands.training.config import TrainConfig
 from flatlands.training.loop import (
     GlobalBatchOrder,
@@ -33,10 +34,8 @@ from flatlands.training.objective import (
     Objective,
     get_objective,
     masked_bce,
-    model_input,
     register_objective,
 )
-from flatlands.training.pooling import pool_evidence, pool_targets
 
 # ----------------------------------------------------------------------------- tiny recipe
 
@@ -263,7 +262,7 @@ def test_best_checkpoint_is_the_peak_validation_step(release, tmp_path):
     observed_r, unobserved_r = pool_evidence(stack["observed_floor"], stack["unobserved"], 16)
     floor_r, _, eval_r = pool_targets(stack["floor"], stack["valid"], stack["unobserved"], 16)
     with torch.no_grad():
-        probability = model.objective.predict(model.generator, observed_r[:, None].float(),
+        probability = model.family.predict(model.generator, observed_r[:, None].float(),
                                                unobserved_r[:, None].float())[:, 0]
     completion = observed_r | (unobserved_r & (probability >= 0.5))
     assert micro_iou(completion, floor_r, eval_r) == pytest.approx(peak, abs=1e-12)

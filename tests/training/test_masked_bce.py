@@ -8,8 +8,9 @@ import pytest
 import torch
 from torch import nn
 
+from flatlands.inference.evidence import model_input
 from flatlands.networks import PConvUNet, PConvUNetConfig, UNet, UNetConfig
-from flatlands.training.objective import get_objective, model_input
+from flatlands.training.objective import get_objective
 from flatlands.training.objectives.masked_bce import PConvUNetObjective, UNetObjective
 
 TINY_CONFIGS = {

@@ -11,15 +11,14 @@ import torch
 from torch import nn
 
 from flatlands.grid import area_pool_binary
+from flatlands.inference.evidence import model_input, pool_evidence, pool_targets
 from flatlands.training.objective import (
     Objective,
     get_objective,
     masked_bce,
     masked_l1,
-    model_input,
     register_objective,
 )
-from flatlands.training.pooling import pool_evidence, pool_targets
 
 # ----------------------------------------------------------------------------- masked losses
 

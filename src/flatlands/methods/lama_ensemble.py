@@ -30,12 +30,11 @@ import torch
 from torch import Tensor, nn
 from torch.func import functional_call, stack_module_state
 
+from flatlands.inference.evidence import model_input, pool_evidence
+from flatlands.inference.model_folder import load_model
 from flatlands.methods.base import CompletionMethod
 from flatlands.methods.learned import default_device
 from flatlands.methods.registry import register_method
-from flatlands.training.checkpoint import load_model
-from flatlands.training.objective import model_input
-from flatlands.training.pooling import pool_evidence
 
 MEMBER_SEEDS: tuple[int, ...] = (41, 42, 43, 44)
 """The paper's member seeds."""
@@ -75,7 +74,7 @@ class LamaEnsemble(CompletionMethod):
         members: the M >= 1 generators (:class:`~flatlands.networks.lama.LamaGenerator`
             or any modules of one architecture mapping ``[F_obs, U]`` to floor logits).
         resolution: the members' working side r; evidence is pooled to r x r with
-            :func:`~flatlands.training.pooling.pool_evidence` (as in training).
+            :func:`~flatlands.inference.evidence.pool_evidence` (as in training).
         batch_size: observations per vectorised forward (each runs all needed members).
         device: where the members run (default: CUDA when available, else the CPU).
     """
@@ -114,7 +113,7 @@ class LamaEnsemble(CompletionMethod):
     @classmethod
     def from_checkpoint(cls, path: str | Path, **options: Any) -> LamaEnsemble:
         """Load every ``path/member_*`` (a LaMa run or model folder) with
-        :func:`~flatlands.training.checkpoint.load_model`; ``options`` are ``batch_size`` and
+        :func:`~flatlands.inference.model_folder.load_model`; ``options`` are ``batch_size`` and
         ``device``.
 
         Raises:
@@ -125,9 +124,9 @@ class LamaEnsemble(CompletionMethod):
         device = torch.device(device) if device is not None else default_device()
         loaded = [load_model(folder, device=device) for folder in member_folders(path)]
         for model in loaded:
-            if model.objective.name != MEMBER_METHOD:
+            if model.family.name != MEMBER_METHOD:
                 raise ValueError(
-                    f"{model.folder} holds a {model.objective.name!r} model, not {MEMBER_METHOD!r}"
+                    f"{model.folder} holds a {model.family.name!r} model, not {MEMBER_METHOD!r}"
                 )
         resolutions = {model.resolution for model in loaded}
         if len(resolutions) > 1:

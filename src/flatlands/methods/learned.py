@@ -1,9 +1,9 @@
 """Learned deterministic completers (U-Net, PConv-UNet, LaMa) behind the method interface.
 
 Each registered name loads a model folder or training run with
-:func:`flatlands.training.checkpoint.load_model`, pools the canonical evidence to the
-model's training resolution with :func:`flatlands.training.pooling.pool_evidence` (the
-function training used), runs the objective's inference rule in eval mode without gradients,
+:func:`flatlands.inference.model_folder.load_model`, pools the canonical evidence to the
+model's training resolution with :func:`flatlands.inference.evidence.pool_evidence` (the
+function training used), runs the family's inference rule in eval mode without gradients,
 batched, and returns the floor probability ``(N, 1, r, r)``; the base class upsamples it
 (nearest) to 256 x 256, thresholds at 0.5 and clamps it to the evidence.
 """
@@ -16,10 +16,10 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
+from flatlands.inference.evidence import pool_evidence
+from flatlands.inference.model_folder import LoadedModel, load_model
 from flatlands.methods.base import CompletionMethod
 from flatlands.methods.registry import register_method
-from flatlands.training.checkpoint import LoadedModel, load_model
-from flatlands.training.pooling import pool_evidence
 
 
 def default_device() -> torch.device:
@@ -28,10 +28,10 @@ def default_device() -> torch.device:
 
 
 class LearnedMethod(CompletionMethod):
-    """A trained network of one objective (subclasses set :attr:`name`).
+    """A trained network of one model family (subclasses set :attr:`name`).
 
     Args:
-        model: the loaded model (its objective must be :attr:`name`).
+        model: the loaded model (its family must be :attr:`name`).
         batch_size: observations per forward pass.
         device: where the network runs (default: :func:`default_device`).
     """
@@ -42,8 +42,8 @@ class LearnedMethod(CompletionMethod):
         self, model: LoadedModel, batch_size: int = 32,
         device: str | torch.device | None = None,
     ) -> None:
-        if model.objective.name != self.name:
-            raise ValueError(f"checkpoint {model.folder} holds a {model.objective.name!r} model, "
+        if model.family.name != self.name:
+            raise ValueError(f"checkpoint {model.folder} holds a {model.family.name!r} model, "
                              f"not {self.name!r}")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -93,7 +93,7 @@ class LearnedMethod(CompletionMethod):
                 torch.from_numpy(np.ascontiguousarray(observed_floor[chunk]))[:, None],
                 torch.from_numpy(np.ascontiguousarray(unobserved[chunk]))[:, None], factor,
             )
-            probability = self.model.objective.predict(
+            probability = self.model.family.predict(
                 generator, observed_r.float().to(self.device), unobserved_r.float().to(self.device)
             )
             outputs.append(probability.float().cpu().numpy())

@@ -1,8 +1,8 @@
 """The stochastic posterior samplers behind the method interface: ``diffusion``,
 ``flow_matching`` and ``fm_xattn``.
 
-Each loads a training run (``best/``, else ``last/``) of its objective
-(:mod:`flatlands.training.objectives.generative`), pools the canonical evidence to the
+Each loads a training run (``best/``, else ``last/``) of its family
+(:mod:`flatlands.inference.generative`), pools the canonical evidence to the
 model's resolution, and draws K samples per observation from Gaussian noise seeded by the
 observation's seed: sample ``k`` of an observation starts from the ``k``-th
 ``(1, r, r)`` draw of ``torch.Generator().manual_seed(seed)``, so samples do not depend on
@@ -24,12 +24,12 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from flatlands.inference.evidence import pool_evidence
+from flatlands.inference.generative import SamplerFamily
+from flatlands.inference.model_folder import LoadedModel
 from flatlands.methods.learned import LearnedMethod
 from flatlands.methods.registry import register_method
 from flatlands.sampling import CountedFunction, floor_probability
-from flatlands.training.checkpoint import LoadedModel
-from flatlands.training.objectives.generative import GenerativeObjective
-from flatlands.training.pooling import pool_evidence
 
 
 def sample_noise(seeds: np.ndarray, samples: int, resolution: int) -> Tensor:
@@ -62,10 +62,10 @@ class SamplingStats:
 
 
 class SamplerMethod(LearnedMethod):
-    """A trained sampler of one generative objective (subclasses set :attr:`name`).
+    """A trained sampler of one family (subclasses set :attr:`name`).
 
     Args:
-        model: the loaded model (its objective must be :attr:`name`).
+        model: the loaded model (its family must be :attr:`name`).
         batch_size: observations per chunk; a chunk runs ``batch_size * K`` samples at once
             (x 2 with guidance).
         device: where the network runs.
@@ -83,12 +83,12 @@ class SamplerMethod(LearnedMethod):
         guidance: float | None = None, sequential: bool = False,
     ) -> None:
         super().__init__(model, batch_size=batch_size, device=device)
-        objective = model.objective
-        if not isinstance(objective, GenerativeObjective):
-            raise TypeError(f"{model.folder}: {objective.name!r} is not a sampler objective")
-        self.objective: GenerativeObjective = objective
-        self.steps = objective.default_steps if steps is None else int(steps)
-        self.guidance = objective.default_guidance if guidance is None else float(guidance)
+        family = model.family
+        if not isinstance(family, SamplerFamily):
+            raise TypeError(f"{model.folder}: {family.name!r} is not a sampler")
+        self.family: SamplerFamily = family
+        self.steps = family.default_steps if steps is None else int(steps)
+        self.guidance = family.default_guidance if guidance is None else float(guidance)
         if self.steps < 1:
             raise ValueError(f"steps must be >= 1, got {self.steps}")
         if self.guidance < 0:
@@ -104,29 +104,29 @@ class SamplerMethod(LearnedMethod):
     def nfe(self) -> int:
         """Solver function evaluations per sample (DDIM: steps; Heun: 2 x steps); each is
         one batched forward (two network passes per sample with guidance)."""
-        return self.objective.evaluations_per_step * self.steps
+        return self.family.evaluations_per_step * self.steps
 
     def settings_label(self) -> str:
         """``" [steps 10, s 1.0]"`` for the settings that differ from the paper's."""
         changed = []
-        if self.steps != self.objective.default_steps:
+        if self.steps != self.family.default_steps:
             changed.append(f"steps {self.steps}")
-        if self.guidance != self.objective.default_guidance:
+        if self.guidance != self.family.default_guidance:
             changed.append(f"s {self.guidance:g}")
         return f" [{', '.join(changed)}]" if changed else ""
 
     def sample_signal(self, observed_floor: Tensor, unobserved: Tensor, noise: Tensor) -> Tensor:
         """Final signals of a batch of sample rows (all float ``(B, 1, r, r)`` on the device).
 
-        Batched: one call of the objective's sampler over all rows. Sequential: each row
+        Batched: one call of the family's sampler over all rows. Sequential: each row
         alone, the guided and null passes as separate forwards.
         """
         generator = CountedFunction(self.model.generator)
         if not self.sequential:
-            rows = [self.objective.sample(generator, observed_floor, unobserved, noise,
+            rows = [self.family.sample(generator, observed_floor, unobserved, noise,
                                           self.steps, self.guidance)]
         else:
-            rows = [self.objective.sample(generator, observed_floor[i:i + 1],
+            rows = [self.family.sample(generator, observed_floor[i:i + 1],
                                           unobserved[i:i + 1], noise[i:i + 1], self.steps,
                                           self.guidance, batched=False)
                     for i in range(noise.shape[0])]

@@ -1,10 +1,13 @@
 """The training stack shared by every learned method.
 
-- :mod:`~flatlands.training.objective`: the :class:`Objective` interface and masked losses;
-- :mod:`~flatlands.training.pooling`: evidence/target pooling to the training resolution;
+- :mod:`~flatlands.training.objective`: the :class:`Objective` interface (a model family of
+  :mod:`flatlands.inference` plus the optimisation) and masked losses;
 - :mod:`~flatlands.training.config`: :class:`TrainConfig` with ``paper`` / ``cpu`` presets;
 - :mod:`~flatlands.training.loop`: :func:`train` (seeded, resumable, DDP-aware);
-- :mod:`~flatlands.training.checkpoint`: atomic model folders and :func:`load_model`.
+- :mod:`~flatlands.training.checkpoint`: writing model folders (atomic, checksummed).
+
+Inference (loading a model folder, pooling, sampling) lives in :mod:`flatlands.inference`,
+which this package builds on and never the other way round.
 """
 
 from __future__ import annotations

@@ -1,88 +1,35 @@
-"""Model folders: ``config.json`` + ``model.safetensors``, written atomically, loaded in one call.
+"""Writing model folders (atomically, with the weights' SHA-256) and training states.
 
-A model folder holds::
-
-    config.json          {"format", "method", "model", "resolution", "train", "step", ...}
-    model.safetensors    every module's state, keys "<module name>.<state key>"
-    training_state.pt    (``last/`` only) optimizers, schedulers, RNG states, step (torch.save)
-
-A training run folder holds ``best/`` (peak validation micro-IoU) and ``last/`` (latest),
-each a model folder; :func:`load_model` accepts either a model folder or a run folder.
-
-Writes are atomic (:func:`flatlands.files.write_folder_atomic`); a kill between the two
-renames of a replacement leaves only the retired copy, which :func:`resolve_model_folder`
-restores (:func:`flatlands.files.recover_folder`).
+The folder layout and loading are :mod:`flatlands.inference.model_folder`'s. Writes are atomic
+(:func:`flatlands.files.write_folder_atomic`); a kill between the two renames of a
+replacement leaves only the retired copy, which
+:func:`~flatlands.inference.model_folder.resolve_model_folder` restores.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import nn
 
-from flatlands.files import recover_folder, write_folder_atomic
-from flatlands.training.config import TrainConfig, model_config_from_dict, model_config_to_dict
-from flatlands.training.objective import Objective, get_objective
-
-CONFIG_FILE = "config.json"
-WEIGHTS_FILE = "model.safetensors"
-TRAINING_STATE_FILE = "training_state.pt"
-FORMAT = "flatlands-model/1"
-
-
-@dataclass
-class LoadedModel:
-    """A model loaded by :func:`load_model`.
-
-    Attributes:
-        objective: the method's :class:`Objective`, built from the saved model config.
-        modules: name -> module (``"generator"`` always), weights loaded, in eval mode.
-        resolution: training resolution r; inputs are pooled to r x r.
-        config: the :class:`TrainConfig` it was trained with (None if not saved).
-        metadata: the whole ``config.json`` (step, validation micro-IoU, ...).
-        folder: the model folder it came from.
-    """
-
-    objective: Objective
-    modules: dict[str, nn.Module]
-    resolution: int
-    config: TrainConfig | None
-    metadata: dict[str, Any] = field(default_factory=dict)
-    folder: Path | None = None
-
-    @property
-    def generator(self) -> nn.Module:
-        """The network used at inference."""
-        return self.modules["generator"]
-
-
-def module_state(modules: Mapping[str, nn.Module]) -> dict[str, torch.Tensor]:
-    """All modules' state dicts in one flat dict, keys ``"<module>.<key>"``, CPU copies."""
-    state: dict[str, torch.Tensor] = {}
-    for name, module in modules.items():
-        module = getattr(module, "module", module)  # a DDP wrapper's inner module
-        for key, tensor in module.state_dict().items():
-            state[f"{name}.{key}"] = tensor.detach().to("cpu", copy=True).contiguous()
-    return state
-
-
-def load_module_state(modules: Mapping[str, nn.Module], state: Mapping[str, torch.Tensor]) -> None:
-    """Load :func:`module_state` output into ``modules`` (strict: every key must match)."""
-    names = set(modules)
-    grouped: dict[str, dict[str, torch.Tensor]] = {name: {} for name in modules}
-    for key, tensor in state.items():
-        name, _, inner = key.partition(".")
-        if name not in names:
-            raise KeyError(f"weights for unknown module {name!r} (modules: {sorted(names)})")
-        grouped[name][inner] = tensor
-    for name, module in modules.items():
-        getattr(module, "module", module).load_state_dict(grouped[name], strict=True)
+from flatlands.errors import FlatLandsDataError
+from flatlands.files import json_text, write_folder_atomic
+from flatlands.inference.family import model_config_to_dict
+from flatlands.inference.model_folder import (
+    CHECKSUM_KEY,
+    CONFIG_FILE,
+    FORMAT,
+    TRAINING_STATE_FILE,
+    WEIGHTS_FILE,
+    module_state,
+    sha256_of,
+)
+from flatlands.training.config import TrainConfig
+from flatlands.training.objective import Objective
 
 
 def save_model(
@@ -118,69 +65,34 @@ def save_model(
     }
     config.update(extra or {})
     weights = module_state(modules)
-    text = json.dumps(config, indent=2, allow_nan=True) + "\n"
+
+    def write_config(path: Path) -> None:  # after the weights: it records their checksum
+        checksum = {CHECKSUM_KEY: sha256_of(path.parent / WEIGHTS_FILE)}
+        path.write_text(json_text({**config, **checksum}), encoding="utf-8")
+
     files: dict[str, Any] = {
         WEIGHTS_FILE: lambda path: save_file(weights, str(path), metadata={"format": FORMAT}),
-        CONFIG_FILE: lambda path: path.write_text(text, encoding="utf-8"),
+        CONFIG_FILE: write_config,
     }
     if training_state is not None:
         files[TRAINING_STATE_FILE] = lambda path: torch.save(dict(training_state), path)
     return write_folder_atomic(Path(folder), files)
 
 
-def resolve_model_folder(path: str | Path) -> Path:
-    """The model folder of ``path``: itself if it holds ``config.json``, else ``path/best``,
-    else ``path/last`` (a training run folder).
+def load_training_state(folder: str | Path) -> dict[str, Any]:
+    """``training_state.pt`` of a ``last/`` folder (trusted: written by this package).
 
     Raises:
-        FileNotFoundError: none of them is a model folder.
+        FlatLandsDataError: the file is missing, truncated or not a training state.
     """
-    path = Path(path)
-    if (path / CONFIG_FILE).is_file():
-        return path
-    for name in ("best", "last"):
-        recover_folder(path / name)
-        if (path / name / CONFIG_FILE).is_file():
-            return path / name
-    raise FileNotFoundError(
-        f"{path} is neither a model folder ({CONFIG_FILE} + {WEIGHTS_FILE}) nor a training run "
-        f"with best/ or last/"
-    )
-
-
-def read_config(path: str | Path) -> dict[str, Any]:
-    """``config.json`` of the model folder of ``path`` (see :func:`resolve_model_folder`)."""
-    folder = resolve_model_folder(path)
-    return json.loads((folder / CONFIG_FILE).read_text(encoding="utf-8"))
-
-
-def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedModel:
-    """Load a model folder, or a run folder's ``best/`` (else ``last/``), in one call.
-
-    Args:
-        path: model folder or training run folder.
-        device: where the modules go.
-
-    Returns:
-        :class:`LoadedModel` with every module in eval mode.
-    """
-    folder = resolve_model_folder(path)
-    metadata = json.loads((folder / CONFIG_FILE).read_text(encoding="utf-8"))
-    objective_class = get_objective(metadata["method"])
-    objective = objective_class(model_config_from_dict(objective_class.config_class,
-                                                       metadata["model"]))
-    modules = objective.build_modules()
-    load_module_state(modules, load_file(str(folder / WEIGHTS_FILE)))
-    for module in modules.values():
-        module.to(device).eval()
-    train = metadata.get("train")
-    return LoadedModel(
-        objective=objective, modules=modules, resolution=int(metadata["resolution"]),
-        config=None if train is None else TrainConfig.from_dict(train), metadata=metadata,
-        folder=folder,
-    )
-
-
-def load_training_state(folder: str | Path) -> dict[str, Any]:
-    """``training_state.pt`` of a ``last/`` folder (trusted: written by this package)."""
-    return torch.load(Path(folder) / TRAINING_STATE_FILE, map_location="cpu", weights_only=False)
+    path = Path(folder) / TRAINING_STATE_FILE
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except FileNotFoundError as error:
+        raise FlatLandsDataError(path, "missing") from error
+    except Exception as error:  # torch.load raises many kinds on a damaged pickle
+        raise FlatLandsDataError(path, f"not a readable training state: "
+                                 f"{type(error).__name__}: {error}") from error
+    if not isinstance(state, dict) or "step" not in state:
+        raise FlatLandsDataError(path, "not a training state (no 'step')")
+    return state

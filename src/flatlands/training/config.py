@@ -9,52 +9,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import typing
 from dataclasses import dataclass, field
 from typing import Any
 
 from flatlands.grid import GRID_SIZE, pool_factor
+from flatlands.inference.family import model_config_to_dict
 
 GRADIENT_CHECKPOINTING_FIELDS: tuple[str, ...] = ("gradient_checkpointing", "grad_checkpointing")
 """Model-config field names through which :attr:`TrainConfig.grad_checkpointing` is passed."""
 
 
-def model_config_to_dict(model_config: Any) -> dict[str, Any]:
-    """A model config dataclass as a JSON-ready dict (tuples become lists)."""
-    if hasattr(model_config, "to_dict"):
-        return dict(model_config.to_dict())
-    if not dataclasses.is_dataclass(model_config):
-        raise TypeError(f"model config must be a dataclass, got {type(model_config).__name__}")
-    return json.loads(json.dumps(dataclasses.asdict(model_config)))
 
-
-def _field_wants_tuple(annotation: Any) -> bool:
-    origin = typing.get_origin(annotation)
-    if annotation is tuple or origin is tuple:
-        return True
-    return any(_field_wants_tuple(arg) for arg in typing.get_args(annotation))
-
-
-def model_config_from_dict(config_class: type, values: dict[str, Any]) -> Any:
-    """Rebuild a model config dataclass from :func:`model_config_to_dict` output.
-
-    Lists are turned back into tuples for fields annotated as tuples (JSON has no tuples).
-    A ``from_dict`` classmethod on ``config_class`` takes precedence.
-    """
-    if hasattr(config_class, "from_dict"):
-        return config_class.from_dict(dict(values))
-    hints = typing.get_type_hints(config_class)
-    known = {item.name for item in dataclasses.fields(config_class)}
-    unknown = set(values) - known
-    if unknown:
-        raise ValueError(f"{config_class.__name__} has no fields {sorted(unknown)}")
-
-    def convert(name: str, value: Any) -> Any:
-        if isinstance(value, list) and _field_wants_tuple(hints.get(name)):
-            return tuple(tuple(item) if isinstance(item, list) else item for item in value)
-        return value
-
-    return config_class(**{name: convert(name, value) for name, value in values.items()})
 
 
 @dataclass(frozen=True)

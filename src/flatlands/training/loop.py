@@ -1,7 +1,8 @@
 """The training loop shared by every learned method: :func:`train`.
 
 One run folder ``out`` holds ``last/`` (model folder + ``training_state.pt``, written every
-``checkpoint_every`` steps and at the end), ``best/`` (the model folder at the peak
+``checkpoint_every`` steps, half-way through a run shorter than that, and at the end; see
+:func:`checkpoint_due`), ``best/`` (the model folder at the peak
 validation micro-IoU) and ``log.jsonl`` (one JSON object per logged step or validation).
 
 Exact resume: the data order is a pure function of (seed, step) — the global batch of step
@@ -27,7 +28,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file
 from torch import Tensor, nn
 from torch.optim import AdamW, Optimizer
 from torch.optim.lr_scheduler import LambdaLR
@@ -36,25 +36,23 @@ from tqdm import tqdm
 
 from flatlands.dataset import FlatLandsDataset
 from flatlands.errors import FlatLandsDataError
+from flatlands.files import recover_folder
 from flatlands.grid import GRID_SIZE
-from flatlands.metrics import confusion_counts
-from flatlands.training import distributed
-from flatlands.training.checkpoint import (
+from flatlands.inference.evidence import pool_evidence, pool_targets
+from flatlands.inference.family import model_config_from_dict
+from flatlands.inference.model_folder import (
+    CHECKSUM_KEY,
     CONFIG_FILE,
     TRAINING_STATE_FILE,
-    WEIGHTS_FILE,
     load_module_state,
-    load_training_state,
-    recover_folder,
-    save_model,
+    read_config,
+    read_weights,
 )
-from flatlands.training.config import (
-    GRADIENT_CHECKPOINTING_FIELDS,
-    TrainConfig,
-    model_config_from_dict,
-)
+from flatlands.metrics import confusion_counts
+from flatlands.training import distributed
+from flatlands.training.checkpoint import load_training_state, save_model
+from flatlands.training.config import GRADIENT_CHECKPOINTING_FIELDS, TrainConfig
 from flatlands.training.objective import Objective, get_objective
-from flatlands.training.pooling import pool_evidence, pool_targets
 
 BATCH_MAPS: tuple[str, ...] = ("observed_floor", "unobserved", "floor", "valid", "eval_mask")
 """The float32 ``(N, 1, r, r)`` maps of a training batch."""
@@ -200,6 +198,14 @@ def cosine_factor(total_steps: int):
     return factor
 
 
+def checkpoint_due(done: int, steps: int, every: int) -> bool:
+    """Whether ``last/`` is written after ``done`` of ``steps`` steps: every ``every`` steps,
+    at the end, and half-way (step ``steps // 2``) when the run is shorter than ``every``,
+    so that a run killed before its end can always resume."""
+    halfway = steps // 2 if steps < every else 0
+    return done % every == 0 or done == steps or done == halfway
+
+
 def build_objective(config: TrainConfig) -> Objective:
     """The objective of ``config.method`` with ``config.model`` (and the gradient
     checkpointing flag where the model config has a field for it)."""
@@ -243,8 +249,8 @@ def _check_resumable(config: TrainConfig, saved: TrainConfig, folder: Path) -> N
                        if key not in RESUME_IGNORED_FIELDS and current[key] != previous[key])
     if differing:
         details = ", ".join(f"{key}: {previous[key]!r} -> {current[key]!r}" for key in differing)
-        raise ValueError(f"{folder} was trained with another config ({details}); use a new "
-                         f"--out or the same settings to resume")
+        raise FlatLandsDataError(folder, f"was trained with another config ({details}); use "
+                                 "a new --out or the same settings to resume")
 
 
 class JsonLog:
@@ -360,8 +366,13 @@ def _train(
     distributed.barrier(context)
     resume = (last / TRAINING_STATE_FILE).is_file()
     if resume:
-        saved = json.loads((last / CONFIG_FILE).read_text(encoding="utf-8"))
-        _check_resumable(config, TrainConfig.from_dict(saved["train"]), out)
+        saved = read_config(last)
+        try:
+            previous = TrainConfig.from_dict(saved["train"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise FlatLandsDataError(last / CONFIG_FILE, f"no readable training settings: "
+                                     f"{error}") from error
+        _check_resumable(config, previous, out)
     elif main and best.exists():  # left by an attempt killed before its first last/
         shutil.rmtree(best)
 
@@ -377,7 +388,7 @@ def _train(
     val_score: float | None = None
     if resume:
         state = load_training_state(last)
-        load_module_state(modules, load_file(str(last / WEIGHTS_FILE)))
+        load_module_state(modules, read_weights(last, read_config(last).get(CHECKSUM_KEY)))
         for name, optimizer in optimizers.items():
             optimizer.load_state_dict(state["optimizers"][name])
         for name, scheduler in schedulers.items():
@@ -452,6 +463,8 @@ def _train(
     log = JsonLog(out / LOG_FILE, main, start_step if resume else 0)
     if main:
         out.mkdir(parents=True, exist_ok=True)
+    if resume and main:
+        print(f"resuming from {last} at step {start_step} of {config.steps}", flush=True)
     bar = tqdm(total=config.steps, initial=start_step, disable=not (progress and main),
                desc=f"train {config.method}", unit="step", dynamic_ncols=True)
     started = time.perf_counter()
@@ -486,7 +499,7 @@ def _train(
                 if improved:
                     save(best, done, with_state=False)
                 window_start += time.perf_counter() - paused  # throughput counts training only
-            if done % config.checkpoint_every == 0 or done == config.steps:
+            if checkpoint_due(done, config.steps, config.checkpoint_every):
                 paused = time.perf_counter()
                 save(last, done, with_state=True)
                 window_start += time.perf_counter() - paused

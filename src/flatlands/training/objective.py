@@ -4,7 +4,7 @@ The training loop (:mod:`flatlands.training.loop`) is shared by every learned me
 takes its networks, optimizer groups, loss and inference rule from an objective registered
 here by method name. Batches given to :meth:`Objective.training_step` hold float32
 ``(N, 1, r, r)`` maps in {0, 1} (``observed_floor``, ``unobserved``, ``floor``, ``valid``,
-``eval_mask``) at the training resolution ``r`` (see :mod:`flatlands.training.pooling`).
+``eval_mask``) at the training resolution ``r`` (see :mod:`flatlands.inference.evidence`).
 
 Loss normalisation (:func:`masked_bce`, :func:`masked_l1`): the mean over an observation's
 M_eval cells, then the mean over the observations of the batch whose M_eval is not empty
@@ -14,7 +14,7 @@ gradient averaging then equals single-process training on the global batch.
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from typing import Any, ClassVar
 
 import torch
@@ -22,11 +22,15 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.optim import Optimizer
 
+from flatlands.inference.family import ModelFamily, register_family
+
 _OBJECTIVES: dict[str, type[Objective]] = {}
 
 
-class Objective(ABC):
-    """A method family's training recipe. Subclasses are registered by method name.
+class Objective(ModelFamily):
+    """A method family's training recipe: a :class:`~flatlands.inference.family.ModelFamily`
+    (network, config, inference rule) plus the optimisation. Subclasses are registered by
+    method name (:func:`register_objective`), and also as families when their name is new.
 
     Class attributes:
         name: method name (``"unet"``, ``"pconv_unet"``, ``"lama"``).
@@ -34,22 +38,9 @@ class Objective(ABC):
             classmethods. Its fields are the saved model config.
     """
 
-    name: ClassVar[str]
-    config_class: ClassVar[type]
     find_unused_parameters: ClassVar[bool] = False
     """Passed to DDP: set it when some trainable parameters get no gradient in a step."""
 
-    def __init__(self, model_config: Any) -> None:
-        if not isinstance(model_config, self.config_class):
-            raise TypeError(
-                f"{type(self).__name__} expects a {self.config_class.__name__}, "
-                f"got {type(model_config).__name__}"
-            )
-        self.model_config = model_config
-
-    @abstractmethod
-    def build_modules(self) -> dict[str, nn.Module]:
-        """The freshly initialised networks by name; must contain ``"generator"``."""
 
     def optimizer_modules(self) -> dict[str, list[str]]:
         """Optimizer name -> names of the modules whose parameters it updates."""
@@ -78,10 +69,6 @@ class Objective(ABC):
             logged scalars; must include ``"loss"``.
         """
 
-    @abstractmethod
-    def predict(self, generator: nn.Module, observed_floor: Tensor, unobserved: Tensor) -> Tensor:
-        """Floor probability in [0, 1], float32 ``(N, 1, h, w)``, from float ``(N, 1, h, w)``
-        evidence in {0, 1}."""
 
 
 def register_objective(cls: type[Objective]) -> type[Objective]:
@@ -95,6 +82,7 @@ def register_objective(cls: type[Objective]) -> type[Objective]:
         if (previous.__module__, previous.__qualname__) != (cls.__module__, cls.__qualname__):
             raise ValueError(f"objective name {name!r} registered twice")
     _OBJECTIVES[name] = cls
+    register_family(cls)
     return cls
 
 
@@ -113,24 +101,6 @@ def get_objective(name: str) -> type[Objective]:
     return _OBJECTIVES[name]
 
 
-def model_input(observed_floor: Tensor, unobserved: Tensor) -> Tensor:
-    """The network input: channels ``[F_obs, U]``.
-
-    Args:
-        observed_floor, unobserved: ``(N, 1, h, w)`` or ``(N, h, w)``, bool or float in {0, 1}.
-
-    Returns:
-        float32 ``(N, 2, h, w)``.
-    """
-    if observed_floor.shape != unobserved.shape:
-        raise ValueError(
-            f"evidence shapes differ: {tuple(observed_floor.shape)} vs {tuple(unobserved.shape)}"
-        )
-    if observed_floor.ndim == 3:
-        observed_floor, unobserved = observed_floor[:, None], unobserved[:, None]
-    if observed_floor.ndim != 4 or observed_floor.shape[1] != 1:
-        raise ValueError(f"evidence must be (N, 1, h, w) or (N, h, w), got {observed_floor.shape}")
-    return torch.cat([observed_floor.float(), unobserved.float()], dim=1)
 
 
 def _masked_mean(per_cell: Tensor, eval_mask: Tensor) -> Tensor:

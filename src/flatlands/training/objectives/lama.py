@@ -37,16 +37,16 @@ same batch; the discriminator step judges the prediction made before the generat
 
 from __future__ import annotations
 
-from typing import ClassVar
-
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.optim import Optimizer
 
+from flatlands.inference.deterministic import LamaFamily
+from flatlands.inference.evidence import model_input
 from flatlands.networks.discriminator import NLayerDiscriminator
 from flatlands.networks.lama import LamaConfig, LamaGenerator
-from flatlands.training.objective import Objective, masked_l1, model_input, register_objective
+from flatlands.training.objective import Objective, masked_l1, register_objective
 
 
 def hinge_generator_loss(fake_logits: Tensor) -> Tensor:
@@ -83,15 +83,12 @@ def composite(eval_mask: Tensor, inside: Tensor, observed_floor: Tensor) -> Tens
 
 
 @register_objective
-class LamaObjective(Objective):
+class LamaObjective(Objective, LamaFamily):
     """LaMa: FFC generator + PatchGAN discriminator, masked L1 + hinge + feature matching.
 
     Modules: ``"generator"`` (:class:`LamaGenerator`) and ``"discriminator"``
     (:class:`NLayerDiscriminator` on 1-channel floor maps); one optimizer each.
     """
-
-    name: ClassVar[str] = "lama"
-    config_class: ClassVar[type] = LamaConfig
 
     def build_modules(self) -> dict[str, nn.Module]:
         config: LamaConfig = self.model_config
@@ -172,11 +169,6 @@ class LamaObjective(Objective):
         logged["d_loss"] = float(d_loss.detach())
         return logged
 
-    def predict(self, generator: nn.Module, observed_floor: Tensor, unobserved: Tensor) -> Tensor:
-        """Floor probability ``sigmoid(logits)``, float32 ``(N, 1, h, w)`` in [0, 1]."""
-        with torch.no_grad():
-            logits = generator(model_input(observed_floor, unobserved))
-        return torch.sigmoid(logits.float())
 
 
 __all__ = [

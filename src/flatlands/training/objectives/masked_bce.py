@@ -9,27 +9,18 @@ and steps the optimizer it is given.
 
 from __future__ import annotations
 
-from typing import ClassVar
-
-import torch
 from torch import Tensor, nn
 from torch.optim import Optimizer
 
-from flatlands.networks import PConvUNet, PConvUNetConfig, UNet, UNetConfig
-from flatlands.training.objective import Objective, masked_bce, model_input, register_objective
+from flatlands.inference.deterministic import PConvUNetFamily, UNetFamily
+from flatlands.inference.evidence import model_input
+from flatlands.training.objective import Objective, masked_bce, register_objective
 
 
 class MaskedBCEObjective(Objective):
-    """One network (``"generator"``) trained with masked BCE on M_eval.
+    """One network (``"generator"``) trained with masked BCE on M_eval, mixed into a
+    :class:`~flatlands.inference.deterministic.SigmoidFamily` (network and inference)."""
 
-    Subclasses set ``name``, ``config_class`` and ``network_class`` (built as
-    ``network_class(model_config)``).
-    """
-
-    network_class: ClassVar[type[nn.Module]]
-
-    def build_modules(self) -> dict[str, nn.Module]:
-        return {"generator": self.network_class(self.model_config)}
 
     def training_step(
         self,
@@ -50,26 +41,13 @@ class MaskedBCEObjective(Objective):
         optimizer.step()
         return {"loss": float(loss.detach())}
 
-    def predict(self, generator: nn.Module, observed_floor: Tensor, unobserved: Tensor) -> Tensor:
-        """Floor probability ``sigmoid(logits)``, float32 ``(N, 1, h, w)`` in [0, 1]."""
-        with torch.no_grad():
-            logits = generator(model_input(observed_floor, unobserved))
-        return torch.sigmoid(logits.float())
 
 
 @register_objective
-class UNetObjective(MaskedBCEObjective):
+class UNetObjective(MaskedBCEObjective, UNetFamily):
     """U-Net with GroupNorm (:class:`~flatlands.networks.UNet`), masked BCE."""
 
-    name: ClassVar[str] = "unet"
-    config_class: ClassVar[type] = UNetConfig
-    network_class: ClassVar[type[nn.Module]] = UNet
-
 
 @register_objective
-class PConvUNetObjective(MaskedBCEObjective):
+class PConvUNetObjective(MaskedBCEObjective, PConvUNetFamily):
     """PConv-UNet (:class:`~flatlands.networks.PConvUNet`), masked BCE."""
-
-    name: ClassVar[str] = "pconv_unet"
-    config_class: ClassVar[type] = PConvUNetConfig
-    network_class: ClassVar[type[nn.Module]] = PConvUNet

@@ -1,4 +1,5 @@
-"""Pooling the canonical 256 x 256 maps to a model's working resolution (torch).
+"""A network's evidence: the canonical 256 x 256 maps pooled to a model's working resolution
+(torch), and the input channels ``[F_obs, U]`` (:func:`model_input`).
 
 The same :func:`pool_evidence` makes the network inputs in training and at inference, so a
 model never sees evidence pooled differently at test time:
@@ -88,3 +89,23 @@ def pool_targets(
     floor_r = _area_pool_binary(floor, factor) & valid_r
     eval_mask_r = _area_pool_binary(unobserved, factor) & valid_r
     return floor_r, valid_r, eval_mask_r
+
+
+def model_input(observed_floor: Tensor, unobserved: Tensor) -> Tensor:
+    """The network input: channels ``[F_obs, U]``.
+
+    Args:
+        observed_floor, unobserved: ``(N, 1, h, w)`` or ``(N, h, w)``, bool or float in {0, 1}.
+
+    Returns:
+        float32 ``(N, 2, h, w)``.
+    """
+    if observed_floor.shape != unobserved.shape:
+        raise ValueError(
+            f"evidence shapes differ: {tuple(observed_floor.shape)} vs {tuple(unobserved.shape)}"
+        )
+    if observed_floor.ndim == 3:
+        observed_floor, unobserved = observed_floor[:, None], unobserved[:, None]
+    if observed_floor.ndim != 4 or observed_floor.shape[1] != 1:
+        raise ValueError(f"evidence must be (N, 1, h, w) or (N, h, w), got {observed_floor.shape}")
+    return torch.cat([observed_floor.float(), unobserved.float()], dim=1)

@@ -1,0 +1,10 @@
+"""Inference: what a trained model needs to complete a map, and nothing of its training.
+
+- :mod:`~flatlands.inference.evidence`: pooling the evidence to a model's resolution and
+  the network input ``[F_obs, U]``;
+- :mod:`~flatlands.inference.family`: :class:`ModelFamily` (config, networks, inference
+  rule) and the registry by method name;
+- :mod:`~flatlands.inference.deterministic`: ``unet``, ``pconv_unet``, ``lama``;
+- :mod:`~flatlands.inference.generative`: the samplers (solver + guidance + clamping);
+- :mod:`~flatlands.inference.model_folder`: checked loading of model folders.
+"""
