@@ -4,6 +4,7 @@ non-rectangular rooms, and a layout that furniture never changes."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -17,6 +18,18 @@ from flatlands.scenes.procedural import (
     generate_scene_with_layout,
 )
 from flatlands.scenes.procedural_furniture import FURNITURE_HEIGHTS_M, SEAT_HEIGHT_M
+from flatlands.scenes.procedural_params import (
+    DOORS,
+    FURNISHING,
+    HOME_PLAN,
+    KIND_PARAMS,
+    OFFICE_PLAN,
+    ROOM_TYPING,
+    SHAPES,
+)
+from flatlands.scenes.procedural_plan import PlanRoom, Rect, UnionFind, shared_wall
+from flatlands.scenes.procedural_raster import Grid
+from flatlands.scenes.procedural_rooms import adjacency
 from flatlands.scenes.scene import ROBOT_CEILING_M
 
 N_SCENES = 30
@@ -273,3 +286,44 @@ def test_kind_weights_select_the_kind():
     offices = ProceduralConfig(kind_weights=(0.0, 1.0, 0.0))
     assert {generate_scene(i, SEED, offices).metadata.extra["kind"] for i in range(4)} == {
         "office"}
+
+
+def test_parameters_are_consistent():
+    for kind in KINDS:
+        assert sum(KIND_PARAMS[kind].shape_probs.values()) == pytest.approx(1.0)
+    cumulative = [c for c, _ in OFFICE_PLAN.room_widths_m]
+    assert cumulative == sorted(cumulative) and cumulative[-1] == 1.0
+    for params in (*KIND_PARAMS.values(), HOME_PLAN, OFFICE_PLAN, ROOM_TYPING, DOORS, SHAPES,
+                   FURNISHING):
+        for f in dataclasses.fields(params):
+            value = getattr(params, f.name)
+            if f.name.endswith("_prob"):
+                assert 0 <= value <= 1, f.name
+            elif isinstance(value, tuple) and len(value) == 2 and \
+                    all(isinstance(v, int | float) for v in value):
+                assert value[0] <= value[1], f.name  # a (low, high) range
+
+
+def test_shared_walls_and_adjacency():
+    left, right, above = Rect(0, 0, 3, 2), Rect(3, 0.5, 5, 4), Rect(0, 2, 1, 3)
+    wall = shared_wall(left, right)
+    assert (wall.axis, wall.line, wall.lo, wall.hi) == ("y", 3, 0.5, 2) and wall.length == 1.5
+    assert shared_wall(left, above).axis == "x"
+    assert shared_wall(right, above) is None
+    walls = adjacency([PlanRoom(left), PlanRoom(right), PlanRoom(above)], min_length_m=1.2)
+    assert set(walls) == {(0, 1)}  # the 1 m wall to ``above`` is too short
+
+
+def test_union_find_roots_are_smallest_members():
+    sets = UnionFind(5)
+    sets.union(3, 1)
+    sets.union(4, 3)
+    assert [sets.find(k) for k in range(5)] == [0, 1, 2, 1, 1]
+
+
+def test_grid_takes_cells_by_their_centres():
+    grid = Grid((-0.1, -0.1), (10, 20), 0.05)
+    # Cell i has its centre at -0.1 + (i + 0.5) 0.05: [0, 0.1) holds centres of cells 2, 3.
+    assert grid.span(0.0, 0.1, "x") == (2, 4)
+    assert grid.box(0.0, 0.0, 0.1, 0.3) == (slice(2, 8), slice(2, 4))
+    assert grid.span(-1.0, 5.0, "y") == (0, 10)  # clipped to the raster

@@ -19,14 +19,17 @@ from typing import Any
 import numpy as np
 import pytest
 
+from flatlands.scenes import procedural
 from flatlands.scenes.procedural import ProceduralConfig, generate_scene_with_layout
 
 BARE = ProceduralConfig(furnish=False)
 COARSE = ProceduralConfig(resolution_m=0.05)
 OFFICES = ProceduralConfig(kind_weights=(0.0, 1.0, 0.0))
+WIDE_DOORS = ProceduralConfig(door_width_m=(1.9, 2.2))  # plans redrawn, rooms walled up
 
 CONFIGS: dict[str, ProceduralConfig] = {
-    "default": ProceduralConfig(), "bare": BARE, "coarse": COARSE, "offices": OFFICES}
+    "default": ProceduralConfig(), "bare": BARE, "coarse": COARSE, "offices": OFFICES,
+    "wide_doors": WIDE_DOORS, "wide_doors_one_attempt": WIDE_DOORS}
 
 
 def _number(value: Any) -> str:
@@ -125,15 +128,31 @@ GOLDEN: dict[tuple[str, int, int], str] = {
     ('offices', 7, 1): "0e7d35a0c800aa4c6120407d58c6558a4b9aa956b48c70f9ccd682f3319c478d",
     ('offices', 7, 2): "7b65925f0cea7d13635ff4de3d6129fb684a0c95f8ed59379808690f07969da4",
     ('offices', 7, 3): "0c1b3e996077024b02b7f08c9a4c905c28f731ef703a41ef587326005f4d5578",
+    ("wide_doors", 21, 0): "9101b37af34942a55a6e1c37189c9fad065181f42b7622d1b5fd5e8e3e484b68",
+    ("wide_doors", 21, 1): "f2f04ee344c471f9d946032fdb2fc0635e48975285e2a92e189f69456c7ec15b",
+    ("wide_doors_one_attempt", 21, 0):
+        "4d76f4c46083c284721440383f63f89b1fab4494d562227ae81f40e57c8fac5a",
+    ("wide_doors_one_attempt", 21, 1):
+        "974b53799b8658833b3e17f87fcab2c85e5f9ea785e83faf3aaaf022ff90bf8c",
 }
 """``(config, seed, index)`` -> digest, from the generator before the refactoring."""
 
 
 CASES = [("default", 0, i) for i in range(12)] + [("bare", 0, i) for i in range(12)] + \
     [("default", 3, i) for i in range(4)] + [("bare", 3, i) for i in range(4)] + \
-    [("coarse", 5, i) for i in range(3)] + [("offices", 7, i) for i in range(4)]
+    [("coarse", 5, i) for i in range(3)] + [("offices", 7, i) for i in range(4)] + \
+    [("wide_doors", 21, i) for i in range(2)] + [("wide_doors_one_attempt", 21, i)
+                                                 for i in range(2)]
 
 
 @pytest.mark.parametrize(("name", "seed", "index"), CASES)
-def test_scene_matches_its_golden_digest(name, seed, index):
+def test_scene_matches_its_golden_digest(name, seed, index, monkeypatch):
+    if name == "wide_doors_one_attempt":  # the last attempt at once: rooms walled up
+        monkeypatch.setattr(procedural, "MAX_ATTEMPTS", 1)
     assert scene_digest(index, seed, CONFIGS[name]) == GOLDEN[(name, seed, index)]
+
+
+def test_golden_cases_reach_the_redraw_and_walled_up_paths(monkeypatch):
+    assert generate_scene_with_layout(1, 21, WIDE_DOORS)[1].attempts > 1
+    monkeypatch.setattr(procedural, "MAX_ATTEMPTS", 1)
+    assert generate_scene_with_layout(1, 21, WIDE_DOORS)[1].walled_up > 0

@@ -27,6 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from flatlands.scenes.procedural_params import FurnishingParams
+from flatlands.scenes.procedural_plan import Plan, uniform
+from flatlands.scenes.procedural_raster import CellBox, Grid, interior_cell_box
+
 FULL_HEIGHT_M: float = 1.25
 """Walls, wardrobes, shelves, fridges and pillars reach the 1.25 m robot ceiling."""
 
@@ -132,7 +136,7 @@ class PlanRaster:
         return (ox + i0 * res, oy + j0 * res, ox + i1 * res, oy + j1 * res)
 
 
-Box = tuple[int, int, int, int]
+Box = CellBox
 """Cell box ``(j0, i0, j1, i1)``: rows ``j0:j1`` (from the bottom), columns ``i0:i1``."""
 
 SIDES: tuple[str, ...] = ("S", "N", "W", "E")
@@ -878,4 +882,56 @@ def place_pillars(raster: PlanRaster, room: int, boxes: Sequence[Box],
                 item = _put_pillar(raster, room, (cj, ci), size, style, None)
                 if item is not None:
                     items.append(item)
+    return items
+
+
+# ------------------------------------------------------------------ whole plans
+def furnish_plan(raster: PlanRaster, plan: Plan, grid: Grid, rng: np.random.Generator,
+                 level: float, chair_style: str, params: FurnishingParams
+                 ) -> list[FurnitureItem]:
+    """Furnish every reachable merged room of a plan (in place on ``raster``).
+
+    Open offices and lobbies may get a pillar grid, office buildings structural columns
+    in the room corners (all rooms or none), then each room type of a merged room is
+    furnished in the free interior of its rectangles.
+
+    Args:
+        raster: the plan's raster (:class:`PlanRaster`, rows from the bottom).
+        plan: the plan (rooms with ``group`` and ``room_type``).
+        grid: the raster's geometry.
+        rng: the scene's furniture stream.
+        level: furnishing level in (0, 1] (scales the odds of each item).
+        chair_style: ``solid`` or ``legs``.
+        params: scene-level furnishing probabilities and sizes.
+    """
+    room_boxes: dict[int, list[Box]] = {}
+    for room in plan.rooms:
+        room_boxes.setdefault(room.group, []).append(
+            interior_cell_box(grid, room.rect, plan.interior_wall_m))
+    columns = plan.kind == "office" and rng.random() < params.office_columns_prob
+    items: list[FurnitureItem] = []
+    for group in range(plan.n_groups):
+        if group in plan.unreached:
+            continue
+        members = [room for room in plan.rooms if room.group == group]
+        types = sorted({room.room_type for room in members})
+        boxes_by_type: dict[str, list[Box]] = {member.room_type: [] for member in members}
+        for member in members:
+            boxes_by_type[member.room_type].append(
+                interior_cell_box(grid, member.rect, plan.interior_wall_m))
+        large = boxes_by_type.get("open_office", []) + boxes_by_type.get("lobby", [])
+        if large and rng.random() < params.pillar_grid_prob:
+            spacing_m = uniform(rng, params.pillar_spacing_m)
+            items += place_pillars(raster, group, large, rng, mode="grid", spacing_m=spacing_m)
+        if columns and "corridor" not in types and "hallway" not in types:
+            items += place_pillars(raster, group, room_boxes[group], rng, mode="corners",
+                                   spacing_m=0.0)
+        for room_type in types:
+            part = [(j0, i0, j1, i1) for j0, i0, j1, i1 in boxes_by_type[room_type]
+                    if j1 > j0 and i1 > i0]
+            if not part:
+                continue
+            furnisher = RoomFurnisher(raster, group, part, rng, chair_style,
+                                      room_boxes=room_boxes[group])
+            items += furnish_room(furnisher, room_type, level)
     return items

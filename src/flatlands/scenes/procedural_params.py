@@ -295,6 +295,7 @@ class DoorParams:
         arch_width_m: range of archway widths, metres (the low end is the smallest wall
             an archway goes in, margins aside).
         opening_clearance_m: furniture-free depth on both sides of an opening, metres.
+        opening_clearance_along_m: how far (metres) that zone reaches beyond the ends.
     """
 
     end_margin_m: float = 0.1
@@ -319,6 +320,7 @@ class DoorParams:
     door_clearance_along_m: float = 0.1
     arch_width_m: Range = (1.4, 3.0)
     opening_clearance_m: float = 0.6
+    opening_clearance_along_m: float = 0.0
 
 
 @dataclass(frozen=True)

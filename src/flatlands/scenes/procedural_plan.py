@@ -21,6 +21,9 @@ SNAP_M: float = 0.1
 EPS_M: float = 1e-6
 """Plan coordinates closer than this (metres) lie on the same line."""
 
+ROUNDING_EPS: float = 1e-9
+"""Tolerance against floating-point rounding of exact values (cell counts, metres)."""
+
 
 def snap(value_m: float) -> float:
     """``value_m`` rounded to a multiple of :data:`SNAP_M`."""
