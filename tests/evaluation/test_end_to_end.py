@@ -147,8 +147,10 @@ def test_a_looser_outlier_rule_keeps_the_far_floor(run, tmp_path):
 
 
 def test_a_bad_outlier_ratio_names_the_flag(tmp_path, capsys):
-    assert e2e(tmp_path / "out", "--outlier-std-ratio", "0") == 2
-    assert "--outlier-std-ratio" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:  # refused as it is parsed
+        e2e(tmp_path / "out", "--outlier-std-ratio", "0")
+    assert exit_.value.code == 2
+    assert "--outlier-std-ratio: must be a number > 0, got '0'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 

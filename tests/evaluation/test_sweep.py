@@ -64,7 +64,7 @@ def test_sampler_options_are_recorded_and_refused_for_methods_without_a_sampler(
         main(["evaluate", "--data", str(release), "--method", "all_floor", "--guidance", "2",
               "--out", str(tmp_path / "x"), "--quiet"])
     assert "has no sampler" in capsys.readouterr().err
-    with pytest.raises(SystemExit, match="has no sampler"):
-        main(["predict", "--data", str(release), "--method", "all_floor", "--steps", "5",
-              "--out", str(tmp_path / "p")])
+    assert main(["predict", "--data", str(release), "--method", "all_floor", "--steps", "5",
+                 "--out", str(tmp_path / "p")]) == 2
+    assert "has no sampler" in capsys.readouterr().err
     assert not (tmp_path / "p").exists() and not (tmp_path / "x").exists()

@@ -203,9 +203,13 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, case):
     elif callable(build):
         depth_path = build(tmp_path / "in")
     out = tmp_path / "out"
-    assert main(command(image, depth_path, out, *extra)) == 2
+    try:
+        status = main(command(image, depth_path, out, *extra))
+    except SystemExit as exit_:  # a value refused as it is parsed: argparse's usage + error
+        status = exit_.code
+    assert status == 2
     error = capsys.readouterr().err
-    assert error.startswith("flatlands complete: error: ")
+    assert error.splitlines()[-1].startswith("flatlands complete: error: ")
     for word in words:
         assert word in error, (case, error)
     assert not out.exists()

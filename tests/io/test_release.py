@@ -25,8 +25,10 @@ from flatlands.io.release import (
     build_metadata,
     canonical_source,
     canonical_split,
+    declared_ood,
     map_statistics,
     read_release,
+    resolve_ood_sources,
     write_observation,
     write_release,
 )
@@ -251,6 +253,19 @@ def test_name_helpers():
     assert [canonical_source(s) for s in ("3rscan", "ARKit", "mp3d", "ScanNet", "scannet_pp",
                                           "zind", "MyLab")] == [
         "3RScan", "ARKitScenes", "Matterport3D", "ScanNet", "ScanNet++", "ZInD", "MyLab"]
+
+
+def test_ood_sources_are_the_declared_plus_the_given_else_the_default():
+    assert resolve_ood_sources([], None) == ("ScanNet++",)
+    assert resolve_ood_sources([], None, stated=["Procedural"]) == ("ScanNet++",)
+    assert resolve_ood_sources(["KTH"], None) == ("KTH", "ScanNet++")  # says nothing of it
+    assert resolve_ood_sources(["ZInD"], None) == ("ScanNet++", "ZInD")
+    assert resolve_ood_sources(["KTH"], None, stated=["scannetpp"]) == ("KTH",)
+    assert resolve_ood_sources(["zind", "KTH"], ["ZInD", "mine"]) == ("ZInD", "mine", "KTH")
+    assert resolve_ood_sources([], ()) == ()  # given, none: no default
+    assert [declared_ood(m) for m in ({"provenance": {"ood": True}}, {"provenance": {
+        "ood": False}}, {}, {"provenance": None}, {"provenance": {"ood": "yes"}})] == [
+        True, False, None, None, None]
 
 
 def test_missing_optional_metadata_is_tolerated(tmp_path):

@@ -17,6 +17,7 @@ from flatlands.io.store import (
     ObservationEntry,
     PackedStore,
     is_store,
+    pack_release,
     write_store,
 )
 from flatlands.observation import MAP_NAMES, Observation, check_invariants
@@ -378,6 +379,39 @@ def test_open_observations_ood_sources(release_store_zip):
         assert flagged == ["b1"]
         chosen = open_observations(path, ood_sources=("ZInD",))
         assert [e.obs_id for e in chosen.entries if e.ood] == ["c2"]
+
+
+def _declaring(observation, ood):
+    provenance = {**observation.metadata["provenance"], "ood": ood}
+    observation.metadata = {**observation.metadata, "provenance": provenance}
+    return observation
+
+
+def test_what_the_release_declares_is_kept_in_every_format(tmp_path):
+    """provenance.ood (flatlands build --ood-source): ZInD declared OOD, ScanNet++ declared
+    in distribution (so the default does not apply to it), 3RScan silent."""
+    observations = [
+        _declaring(make_observation("a0", 0, split="test", source="ZInD"), True),
+        _declaring(make_observation("b1", 3, split="test", source="ScanNet++"), False),
+        make_observation("c2", 5, split="test", source="3RScan"),
+    ]
+    release = tmp_path / "release"
+    write_release(observations, release)
+    store = tmp_path / "store"
+    pack_release(release, store, progress=False)
+    manifest = json.loads((store / MANIFEST_NAME).read_text())
+    assert manifest["declared_ood_sources"] == manifest["ood_sources"] == ["ZInD"]
+    for path in (release, store):
+        opened = open_observations(path)
+        assert [e.obs_id for e in opened.entries if e.ood] == ["a0"]
+        assert opened.ood_sources == ("ZInD",)
+        given = open_observations(path, ood_sources=["3rscan"])
+        assert [e.obs_id for e in given.entries if e.ood] == ["a0", "c2"]
+        assert given.ood_sources == ("3rscan", "ZInD") and given[2].ood
+    # writing the observations as they are keeps their flags, and records the declaration
+    write_store(Release(release), tmp_path / "kept")
+    assert json.loads((tmp_path / "kept" / MANIFEST_NAME).read_text())[
+        "declared_ood_sources"] == ["ZInD"]
 
 
 def test_open_observations_rejects_what_is_neither(tmp_path):

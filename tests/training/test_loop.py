@@ -27,6 +27,7 @@ from flatlands.training.loop import (
     PooledBatch,
     build_objective,
     build_optimizers,
+    checkpoint_due,
     cosine_factor,
     train,
 )
@@ -228,6 +229,34 @@ def test_resume_after_a_kill_is_identical_to_an_uninterrupted_run(release, tmp_p
     assert state["schedulers"]["generator"]["last_epoch"] == 6
     # a finished run is not trained again
     assert train(_config(), release, interrupted, progress=False)["start_step"] == 6
+
+
+def test_checkpoint_steps_include_half_way_for_short_runs():
+    assert [d for d in range(1, 301) if checkpoint_due(d, 300, 250)] == [250, 300]
+    assert [d for d in range(1, 121) if checkpoint_due(d, 120, 250)] == [60, 120]
+    assert [d for d in range(1, 2) if checkpoint_due(d, 1, 250)] == [1]
+
+
+def test_a_run_shorter_than_checkpoint_every_resumes_from_half_way(release, tmp_path,
+                                                                  capsys):
+    config = _config(steps=6, checkpoint_every=250, val_every=0)
+    straight = tmp_path / "straight"
+    train(config, release, straight, progress=False)
+    assert "resuming" not in capsys.readouterr().out  # a fresh run says nothing
+    run = tmp_path / "run"
+    INTERRUPT["at_step"] = 4  # after the half-way step 3, before the end
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            train(config, release, run, progress=False)
+    finally:
+        INTERRUPT["at_step"] = None
+    assert json.loads((run / "last" / "config.json").read_text())["step"] == 3
+    summary = train(config, release, run, progress=False)
+    assert summary["start_step"] == 3
+    lines = [line for line in capsys.readouterr().out.splitlines() if "resuming" in line]
+    assert lines == [f"resuming from {run / 'last'} at step 3 of 6"]
+    reference, resumed = _weights(straight), _weights(run)
+    assert all(torch.equal(reference[key], resumed[key]) for key in reference)
 
 
 def test_resume_refuses_another_config(release, tmp_path):

@@ -9,6 +9,10 @@
   observations are rewritten atomically, so none is ever half-written);
 - ``OUT/stats.json`` / ``OUT/stats.md``: written once every spec of the plan has a marker.
 
+Every observation records whether its source was declared out-of-distribution
+(``--ood-source``) as ``provenance.ood``, so that ``flatlands evaluate`` and ``pack`` of
+the release (folder, zip, or a store packed from it) treat it as OOD without the flag.
+
 Each scene's observations depend only on the build seed and the scene id, so the output
 is the same whatever ``--workers`` and ``--shard``.
 """
@@ -37,7 +41,7 @@ from flatlands.build.plan import (
 from flatlands.build.stats import render_stats, summarize_markers
 from flatlands.errors import FlatLandsDataError
 from flatlands.files import atomic_write_json, atomic_write_text
-from flatlands.io.release import SPLIT_FOLDERS, write_observation
+from flatlands.io.release import OOD_KEY, SPLIT_FOLDERS, write_observation
 from flatlands.scenes.scene import BEVScene
 from flatlands.synthesis.config import SynthesisConfig
 from flatlands.synthesis.observe import assign_split, observe_scene
@@ -154,6 +158,7 @@ def build_spec(spec: SceneSpec, split: str, config: BuildConfig, out: Path) -> d
             figures = []
             for observation in observations:
                 assign_split(observation, split)
+                _record_ood(observation, spec.source in config.ood_sources)
                 write_observation(observation, out, overwrite=True)
                 figures.append(_observation_figures(observation))
             marker["scenes"].append({
@@ -165,6 +170,15 @@ def build_spec(spec: SceneSpec, split: str, config: BuildConfig, out: Path) -> d
     except (OSError, ValueError) as error:  # a loader's own error on a broken file
         marker["error"] = f"{spec.path or spec.key}: {type(error).__name__}: {error}"
     return marker
+
+
+def _record_ood(observation: Any, ood: bool) -> None:
+    """Record in the metadata (``provenance.ood``) whether the source is declared OOD (the
+    rule :func:`~flatlands.build.plan.assign_splits` sends wholly to test by)."""
+    metadata = dict(observation.metadata)
+    metadata["provenance"] = {**(metadata.get("provenance") or {}), OOD_KEY: bool(ood)}
+    observation.metadata = metadata
+    observation.ood = bool(ood)
 
 
 def _observation_figures(observation: Any) -> dict[str, Any]:

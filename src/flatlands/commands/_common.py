@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 from types import ModuleType
 from typing import Any
 
@@ -14,20 +15,74 @@ REPORT_EXTRA: tuple[str, ...] = ("matplotlib", "markdown")
 """Packages of the ``report`` extra."""
 
 
+class NumberRule:
+    """An ``argparse`` type: parses a number and enforces a lower bound, so a bad value
+    ends in argparse's usage message and exit 2 (``argument --every: must be an integer
+    >= 1, got '0'``), never in a traceback deep inside a run.
+
+    Attributes:
+        kind: ``int`` or ``float``.
+        minimum: the smallest value allowed (None: any finite value).
+        bad_values: values outside the rule, for the test that feeds every option them.
+    """
+
+    def __init__(self, kind: type, minimum: float | None = None, strict: bool = False) -> None:
+        self.kind, self.minimum, self.strict = kind, minimum, strict
+        noun = "an integer" if kind is int else "a number"
+        relation = ">" if strict else ">="
+        self.rule = noun if minimum is None else f"{noun} {relation} {minimum:g}"
+        self.__name__ = self.rule  # argparse names the type in some messages
+        below = [] if minimum is None else [f"{minimum - 1:g}"]
+        if minimum is not None and (strict or (minimum > 0 and kind is int)):
+            below.append("0" if kind is int else f"{minimum:g}")
+        self.bad_values: tuple[str, ...] = (*below, "ten", "1.5" if kind is int else "nan")
+
+    def __call__(self, text: str) -> int | float:
+        try:
+            value = self.kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {self.rule}, got {text!r}") from None
+        low = self.minimum is not None and (value <= self.minimum if self.strict
+                                            else value < self.minimum)
+        if not math.isfinite(value) or low:
+            raise argparse.ArgumentTypeError(f"must be {self.rule}, got {text!r}")
+        return value
+
+
+POSITIVE_INT = NumberRule(int, 1)
+"""Counts that must be at least 1 (``--batch-size``, ``--samples``, ``--every``, ...)."""
+
+COUNT = NumberRule(int, 0)
+"""Counts where 0 means none or never (``--limit``, ``--workers``, ``--gallery``, ...)."""
+
+SEED = NumberRule(int, 0)
+"""Seeds (NumPy's ``SeedSequence`` takes non-negative integers)."""
+
+NON_NEGATIVE_REAL = NumberRule(float, 0)
+"""Finite reals >= 0 (guidance scales)."""
+
+POSITIVE_REAL = NumberRule(float, 0, strict=True)
+"""Finite reals > 0 (scales, ratios, lengths, learning rates)."""
+
+REAL = NumberRule(float)
+"""Any finite real (intrinsics, whose own rules the front end checks)."""
+
+
 def add_data_arguments(parser: argparse.ArgumentParser) -> None:
     """Add --data, --split, --limit, --batch-size, --ood-source and --skip-invalid."""
     parser.add_argument("--data", required=True,
                         help="release folder, release .zip, or packed store (flatlands pack)")
     parser.add_argument("--split", default="test",
                         help="split to use: train, val, test, or 'all' (default: test)")
-    parser.add_argument("--limit", type=int, default=None, help="only the first N observations")
-    parser.add_argument("--every", type=int, default=1, metavar="K",
+    parser.add_argument("--limit", type=COUNT, default=None, help="only the first N observations")
+    parser.add_argument("--every", type=POSITIVE_INT, default=1, metavar="K",
                         help="only every K-th observation: an evenly spread subset (default: 1)")
-    parser.add_argument("--batch-size", type=int, default=16,
+    parser.add_argument("--batch-size", type=POSITIVE_INT, default=16,
                         help="observations per batch (default: 16)")
     parser.add_argument("--ood-source", action="append", default=None, metavar="NAME",
-                        help="source marked OOD (repeatable; default: "
-                        f"{', '.join(DEFAULT_OOD_SOURCES)})")
+                        help="source marked OOD, besides those the data declares (flatlands "
+                        "build --ood-source records them; repeatable; default: "
+                        f"{', '.join(DEFAULT_OOD_SOURCES)} unless the data says otherwise)")
     parser.add_argument("--skip-invalid", action="store_true",
                         help="skip and count invalid observations instead of stopping")
 
@@ -39,14 +94,15 @@ def add_method_arguments(parser: argparse.ArgumentParser, required: bool,
     parser.add_argument("--method", required=required,
                         help="registered method (flatlands methods)")
     parser.add_argument("--checkpoint", default=None, help="model folder of a learned method")
-    parser.add_argument("--samples", "-K", type=int, default=1, help="samples K per observation")
-    parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+    parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=1,
+                        help="samples K per observation")
+    parser.add_argument("--seed", type=SEED, default=0, help="run seed (default: 0)")
     many = {"nargs": "+"} if sweep else {}
     suffix = " (several values: one evaluation each and OUT/sweep.md)" if sweep else ""
-    parser.add_argument("--steps", type=int, default=None, metavar="N", **many,
+    parser.add_argument("--steps", type=POSITIVE_INT, default=None, metavar="N", **many,
                         help="sampler steps of diffusion / flow_matching / fm_xattn (default: "
                         "50, 50, 25)" + suffix)
-    parser.add_argument("--guidance", type=float, default=None, metavar="S", **many,
+    parser.add_argument("--guidance", type=NON_NEGATIVE_REAL, default=None, metavar="S", **many,
                         help="classifier-free guidance scale s (default: 2)" + suffix)
 
 
@@ -54,9 +110,6 @@ def split_value(split: str) -> str | None:
     """``all`` means every split."""
     return None if split == "all" else split
 
-
-def ood_sources(args: argparse.Namespace) -> tuple[str, ...]:
-    return tuple(args.ood_source) if args.ood_source else DEFAULT_OOD_SOURCES
 
 
 def report_module(name: str) -> ModuleType:
@@ -73,7 +126,7 @@ def report_module(name: str) -> ModuleType:
 
 def add_outlier_argument(parser: argparse.ArgumentParser) -> None:
     """``--outlier-std-ratio R`` of the front end's statistical outlier removal."""
-    parser.add_argument("--outlier-std-ratio", type=float, default=None, metavar="R",
+    parser.add_argument("--outlier-std-ratio", type=POSITIVE_REAL, default=None, metavar="R",
                         help="front end: drop floor points whose mean neighbour distance exceeds "
                         "the mean by R standard deviations (default: 1.5, the paper's; larger "
                         "keeps more of the sparse far floor)")

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from flatlands.commands._common import ood_sources, report_module, split_value
+from flatlands.commands._common import (
+    COUNT,
+    NON_NEGATIVE_REAL,
+    POSITIVE_INT,
+    SEED,
+    report_module,
+    split_value,
+)
 from flatlands.report.config import MARKDOWN_FILE, ReportConfig
 
 
@@ -24,25 +31,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="folder of training runs: a learned method without =CHECKPOINT "
                         "uses RUNS/<name>")
     parser.add_argument("--out", required=True, help="output folder OUT")
-    parser.add_argument("--samples", "-K", type=int, default=4,
+    parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=4,
                         help="samples K of the stochastic methods (default: 4)")
-    parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+    parser.add_argument("--seed", type=SEED, default=0, help="run seed (default: 0)")
     parser.add_argument("--split", default="test", help="split to score, or 'all' (default: test)")
-    parser.add_argument("--every", type=int, default=1, metavar="K",
+    parser.add_argument("--every", type=POSITIVE_INT, default=1, metavar="K",
                         help="score every K-th observation (default: 1)")
-    parser.add_argument("--limit", type=int, default=None, help="only the first N observations")
-    parser.add_argument("--batch-size", type=int, default=16,
+    parser.add_argument("--limit", type=COUNT, default=None, help="only the first N observations")
+    parser.add_argument("--batch-size", type=POSITIVE_INT, default=16,
                         help="observations per batch (default: 16)")
     parser.add_argument("--ood-source", action="append", default=None, metavar="NAME",
-                        help="source marked OOD (repeatable)")
-    parser.add_argument("--guidance", type=float, nargs="+", default=(), metavar="S",
+                        help="source marked OOD (repeatable; added to those the data "
+                        "declares, see flatlands evaluate)")
+    parser.add_argument("--guidance", type=NON_NEGATIVE_REAL, nargs="+", default=(), metavar="S",
                         help="sweep these guidance scales for every sampler (e.g. 0.5 1 2 3 5)")
-    parser.add_argument("--steps", type=int, default=None, metavar="N",
+    parser.add_argument("--steps", type=POSITIVE_INT, default=None, metavar="N",
                         help="sampler steps of diffusion / flow_matching / fm_xattn (default: "
                         "each method's own: 50, 50, 25)")
-    parser.add_argument("--multi-solution", type=int, default=0, metavar="N",
+    parser.add_argument("--multi-solution", type=COUNT, default=0, metavar="N",
                         help="build N multi-solution cases and score every method (default: 0)")
-    parser.add_argument("--multi-solution-size", type=int, default=5, metavar="J",
+    parser.add_argument("--multi-solution-size", type=POSITIVE_INT, default=5, metavar="J",
                         help="observations per multi-solution case (default: 5)")
     parser.add_argument("--across-scenes", action="store_true",
                         help="multi-solution cases from similar views of different scenes "
@@ -59,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     config = benchmark.BenchmarkConfig(
         data=args.data, methods=tuple(args.methods), checkpoints=args.checkpoints,
         samples=args.samples, seed=args.seed, split=split, every=args.every,
-        limit=args.limit, batch_size=args.batch_size, ood_sources=ood_sources(args),
+        limit=args.limit, batch_size=args.batch_size,
+        ood_sources=tuple(args.ood_source) if args.ood_source else None,
         guidance=tuple(args.guidance), steps=args.steps, multi_solution_groups=args.multi_solution,
         multi_solution_size=args.multi_solution_size, multi_solution_split=split,
         multi_solution_across_scenes=args.across_scenes,

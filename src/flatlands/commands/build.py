@@ -8,6 +8,7 @@ import sys
 
 from flatlands.build.plan import SOURCE_KINDS, parse_shard
 from flatlands.build.runner import BuildConfig, build
+from flatlands.commands._common import COUNT, POSITIVE_INT, POSITIVE_REAL, SEED
 from flatlands.synthesis.config import SynthesisConfig
 
 
@@ -25,9 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("path", nargs="?", default=None,
                         help="input file or folder (searched recursively); not for procedural")
     parser.add_argument("--out", required=True, help="output release folder")
-    parser.add_argument("--scenes", type=int, default=0, help="procedural: number of scenes")
-    parser.add_argument("--seed", type=int, default=0, help="build seed (default: 0)")
-    parser.add_argument("--workers", type=int, default=1, help="parallel processes")
+    parser.add_argument("--scenes", type=COUNT, default=0, help="procedural: number of scenes")
+    parser.add_argument("--seed", type=SEED, default=0, help="build seed (default: 0)")
+    parser.add_argument("--workers", type=POSITIVE_INT, default=1, help="parallel processes")
     parser.add_argument("--shard", default=None, metavar="i/N",
                         help="make only shard i of N (0-based)")
     parser.add_argument("--source-name", default=None,
@@ -36,14 +37,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="source sent wholly to the test split (repeatable)")
     parser.add_argument("--axis-transform", choices=("identity", "swap_yz", "flip_z"),
                         default=None, help="mesh / point cloud axis transform")
-    parser.add_argument("--resolution", type=float, default=None,
+    parser.add_argument("--resolution", type=POSITIVE_REAL, default=None,
                         help="scene raster resolution in metres per cell (mesh, point cloud, "
                         "procedural)")
-    parser.add_argument("--per-scene", type=int, default=None,
+    parser.add_argument("--per-scene", type=POSITIVE_INT, default=None,
                         help="accepted observations per scene (default: 24)")
-    parser.add_argument("--max-attempts", type=int, default=None,
+    parser.add_argument("--max-attempts", type=POSITIVE_INT, default=None,
                         help="camera poses tried per scene at most (default: 500)")
-    parser.add_argument("--supersampling", type=int, default=None,
+    parser.add_argument("--supersampling", type=POSITIVE_INT, default=None,
                         help="synthesis supersampling factor s (default: 4)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)

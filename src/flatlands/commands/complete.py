@@ -6,7 +6,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from flatlands.commands._common import add_method_arguments, add_outlier_argument
+from flatlands.commands._common import (
+    POSITIVE_REAL,
+    REAL,
+    add_method_arguments,
+    add_outlier_argument,
+)
 from flatlands.workflows.complete import CompleteTask, complete
 
 
@@ -25,9 +30,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="metric z-depth: .npy in metres, or 16-bit .png with "
                         "--depth-scale (a folder in batch mode: the depth of rgb_X.jpg is "
                         "depth_X.png|.npy, else rgb_X.png|.npy, i.e. the same stem)")
-    parser.add_argument("--depth-scale", type=float, default=None, metavar="S",
+    parser.add_argument("--depth-scale", type=POSITIVE_REAL, default=None, metavar="S",
                         help="stored depth units per metre (e.g. 1000 for millimetres)")
-    parser.add_argument("--intrinsics", type=float, nargs=4, default=None,
+    parser.add_argument("--intrinsics", type=REAL, nargs=4, default=None,
                         metavar=("FX", "FY", "CX", "CY"),
                         help="pinhole intrinsics in pixels (required with --depth unless "
                         "--depth-model estimates them)")
@@ -41,7 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="SegFormer model folder (needed with --floor segformer)")
     add_method_arguments(parser, required=True)
     parser.add_argument("--out", required=True, metavar="OUT", help="output folder")
-    parser.add_argument("--range", type=float, default=None, metavar="M", dest="range_m",
+    parser.add_argument("--range", type=POSITIVE_REAL, default=None, metavar="M", dest="range_m",
                         help="valid region V: the disc of this radius (metres) around the "
                         "camera (default: the whole 10 m map)")
     add_outlier_argument(parser)

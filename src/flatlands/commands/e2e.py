@@ -7,7 +7,14 @@ import dataclasses
 
 from flatlands.build.plan import SOURCE_KINDS
 from flatlands.build.runner import BuildConfig
-from flatlands.commands._common import add_outlier_argument, frontend_config
+from flatlands.commands._common import (
+    COUNT,
+    POSITIVE_INT,
+    POSITIVE_REAL,
+    SEED,
+    add_outlier_argument,
+    frontend_config,
+)
 from flatlands.synthesis.config import SynthesisConfig
 from flatlands.workflows.end_to_end import (
     DEFAULT_PER_SCENE,
@@ -34,27 +41,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="scene source (as flatlands build)")
     parser.add_argument("path", nargs="?", default=None,
                         help="input file or folder; not for procedural")
-    parser.add_argument("--scenes", type=int, default=0, help="procedural: number of scenes")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--scenes", type=COUNT, default=0, help="procedural: number of scenes")
+    parser.add_argument("--seed", type=SEED, default=0,
                         help="build seed, also the methods' run seed (default: 0)")
-    parser.add_argument("--per-scene", type=int, default=DEFAULT_PER_SCENE,
+    parser.add_argument("--per-scene", type=POSITIVE_INT, default=DEFAULT_PER_SCENE,
                         help="accepted camera poses per scene; the kept observations are "
                         f"at most this many (default: {DEFAULT_PER_SCENE})")
-    parser.add_argument("--max-attempts", type=int, default=None,
+    parser.add_argument("--max-attempts", type=POSITIVE_INT, default=None,
                         help="camera poses tried per scene at most (default: 500)")
     parser.add_argument("--axis-transform", choices=("identity", "swap_yz", "flip_z"),
                         default=None, help="mesh / point cloud axis transform")
-    parser.add_argument("--resolution", type=float, default=None,
+    parser.add_argument("--resolution", type=POSITIVE_REAL, default=None,
                         help="scene raster resolution in metres per cell")
     parser.add_argument("--methods", nargs="+", required=True, metavar="NAME[=CHECKPOINT]",
                         help="methods to score (a learned one with its model folder)")
-    parser.add_argument("--samples", "-K", type=int, default=1,
+    parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=1,
                         help="samples K per observation (default: 1)")
     parser.add_argument("--floor", choices=FLOOR_SOURCES, default="labels",
                         help="floor pixels from the rendered labels (a perfect segmenter, "
                         "default) or the front end's geometric segmenter")
     add_outlier_argument(parser)
-    parser.add_argument("--batch-size", type=int, default=16,
+    parser.add_argument("--batch-size", type=POSITIVE_INT, default=16,
                         help="observations per method call (default: 16)")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

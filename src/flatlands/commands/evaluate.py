@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 
 from flatlands.commands._common import (
+    COUNT,
     add_data_arguments,
     add_method_arguments,
-    ood_sources,
     split_value,
 )
 from flatlands.evaluation.runner import GALLERY_SIZE, compare, evaluate
@@ -37,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--overwrite", action="store_true",
                         help="discard an earlier run in OUT instead of resuming it")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.add_argument("--gallery", type=int, default=GALLERY_SIZE, metavar="N",
+    parser.add_argument("--gallery", type=COUNT, default=GALLERY_SIZE, metavar="N",
                         help="keep the samples of the first N observations in OUT/gallery for "
                         f"`flatlands report` figures (default: {GALLERY_SIZE}; 0: none)")
     data = parser.add_argument_group("data")
@@ -59,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
     if (args.method is None) == (args.predictions is None):
         parser.error("give exactly one of --method and --predictions")
     options = dict(split=split_value(args.split), batch_size=args.batch_size, limit=args.limit,
-                   every=args.every, ood_sources=ood_sources(args), skip_invalid=args.skip_invalid,
+                   every=args.every, skip_invalid=args.skip_invalid,
+                   ood_sources=tuple(args.ood_source) if args.ood_source else None,
                    overwrite=args.overwrite, progress=not args.quiet,
                    gallery=args.gallery)
     swept = [name for name in SWEEP_PARAMETERS if len(getattr(args, name) or ()) > 1]

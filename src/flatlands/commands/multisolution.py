@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from flatlands.commands._common import split_value
+from flatlands.commands._common import POSITIVE_INT, POSITIVE_REAL, SEED, split_value
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.multi_solution import (
     ACROSS_MAX_UNOBSERVED,
@@ -45,26 +45,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--group", action="append", nargs="+", default=None, metavar="ID",
                         help="observation ids of one case (repeatable: one case each); "
                         "default: choose groups automatically")
-    parser.add_argument("--groups", type=int, default=1,
+    parser.add_argument("--groups", type=POSITIVE_INT, default=1,
                         help="automatic choice: number of cases (default: 1)")
-    parser.add_argument("--size", type=int, default=DEFAULT_SIZE,
+    parser.add_argument("--size", type=POSITIVE_INT, default=DEFAULT_SIZE,
                         help=f"automatic choice: observations per case (default: {DEFAULT_SIZE})")
     parser.add_argument("--across-scenes", action="store_true",
                         help="automatic choice: group structurally similar rooms of distinct "
                         "scenes (most similar observed floor), not views of one scene")
-    parser.add_argument("--max-unobserved", type=float, default=None, metavar="F",
+    parser.add_argument("--max-unobserved", type=POSITIVE_REAL, default=None, metavar="F",
                         help="automatic choice: largest |U|/|V| of a case, in (0, 1] "
                         f"(default: {ACROSS_MAX_UNOBSERVED} with --across-scenes, else no "
                         "limit)")
-    parser.add_argument("--pool", type=int, default=DEFAULT_POOL, metavar="N",
+    parser.add_argument("--pool", type=POSITIVE_INT, default=DEFAULT_POOL, metavar="N",
                         help="--across-scenes: candidates, the first N observations "
                         f"(default: {DEFAULT_POOL})")
     parser.add_argument("--methods", nargs="+", required=True, metavar="NAME[=CHECKPOINT]",
                         help="methods to score (a learned one with its model folder)")
-    parser.add_argument("--samples", "-K", type=int, default=4,
+    parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=4,
                         help="samples K of stochastic methods (deterministic ones: 1; "
                         "default: 4)")
-    parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+    parser.add_argument("--seed", type=SEED, default=0, help="run seed (default: 0)")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run, _parser=parser)

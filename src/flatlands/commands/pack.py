@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from flatlands.commands._common import POSITIVE_INT
 from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.io.store import pack_release
 
@@ -27,17 +28,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--ood-source", action="append", metavar="NAME", dest="ood_sources",
-        help=f"source to mark out-of-distribution; repeatable "
-             f"(default: {', '.join(DEFAULT_OOD_SOURCES)})",
+        help=f"source to mark out-of-distribution; repeatable; added to the sources the "
+             f"release declares OOD (flatlands build --ood-source) (default: those, and "
+             f"{', '.join(DEFAULT_OOD_SOURCES)} unless the release says otherwise)",
     )
-    parser.add_argument("--workers", type=int, default=4, help="PNG-decoding threads (default 4)")
+    parser.add_argument("--workers", type=POSITIVE_INT, default=4,
+                        help="PNG-decoding threads (default 4)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     summary = pack_release(
-        args.release, args.out, ood_sources=args.ood_sources or DEFAULT_OOD_SOURCES,
+        args.release, args.out, ood_sources=args.ood_sources,
         skip_invalid=args.skip_invalid, progress=not args.quiet, workers=args.workers,
     )
     for error in summary["errors"]:

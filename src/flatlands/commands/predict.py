@@ -7,9 +7,9 @@ import argparse
 from flatlands.commands._common import (
     add_data_arguments,
     add_method_arguments,
-    ood_sources,
     split_value,
 )
+from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.predict import predict
 from flatlands.evaluation.sources import method_source
 
@@ -32,11 +32,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         source = method_source(args.method, args.checkpoint, args.samples, args.seed,
                                steps=args.steps, guidance=args.guidance)
-    except ValueError as error:
-        raise SystemExit(f"flatlands predict: {error}") from error
+    except FlatLandsDataError:
+        raise
+    except ValueError as error:  # options the method does not take
+        raise FlatLandsDataError(f"--method {args.method}", str(error)) from error
     counts = predict(
         args.data, source, args.out, split=split_value(args.split), batch_size=args.batch_size,
-        limit=args.limit, every=args.every, ood_sources=ood_sources(args),
+        limit=args.limit, every=args.every,
+        ood_sources=tuple(args.ood_source) if args.ood_source else None,
         skip_invalid=args.skip_invalid,
         progress=not args.quiet,
     )

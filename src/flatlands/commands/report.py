@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from flatlands.commands._common import report_module
+from flatlands.commands._common import COUNT, POSITIVE_INT, report_module
 from flatlands.report.config import HTML_FILE, MARKDOWN_FILE, ReportConfig
 
 
@@ -24,10 +24,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--data", default=None,
                         help="data set of the figures' maps, when the one in run.json moved")
     parser.add_argument("--title", default=ReportConfig.title, help="page title")
-    parser.add_argument("--gallery", type=int, default=ReportConfig.gallery, metavar="N",
+    parser.add_argument("--gallery", type=COUNT, default=ReportConfig.gallery, metavar="N",
                         help=f"observations in the qualitative grid (default: "
                         f"{ReportConfig.gallery})")
-    parser.add_argument("--dpi", type=int, default=ReportConfig.dpi,
+    parser.add_argument("--dpi", type=POSITIVE_INT, default=ReportConfig.dpi,
                         help=f"figure resolution (default: {ReportConfig.dpi})")
     parser.set_defaults(func=run)
 

@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from flatlands.commands._common import COUNT, POSITIVE_INT, POSITIVE_REAL, SEED
 from flatlands.methods.lama_ensemble import MEMBER_METHOD, MEMBER_SEEDS
 from flatlands.training.config import TrainConfig
 from flatlands.training.loop import build_objective, train
@@ -37,20 +38,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="cpu: 64 x 64, small widths, few thousand steps; paper: 256 x 256, "
                         "batch 64, 300k steps (default: cpu)")
     parser.add_argument("--out", required=True, help="run folder RUN")
-    parser.add_argument("--steps", type=int, default=None, help="optimisation steps")
-    parser.add_argument("--batch-size", type=int, default=None, help="global batch size")
-    parser.add_argument("--resolution", type=int, default=None,
+    parser.add_argument("--steps", type=POSITIVE_INT, default=None, help="optimisation steps")
+    parser.add_argument("--batch-size", type=POSITIVE_INT, default=None, help="global batch size")
+    parser.add_argument("--resolution", type=POSITIVE_INT, default=None,
                         help="training resolution (a divisor of 256)")
-    parser.add_argument("--seed", type=int, default=None, help="seed (default 42)")
-    parser.add_argument("--lr", type=float, default=None, help="AdamW learning rate")
-    parser.add_argument("--val-every", type=int, default=None,
+    parser.add_argument("--seed", type=SEED, default=None, help="seed (default 42)")
+    parser.add_argument("--lr", type=POSITIVE_REAL, default=None, help="AdamW learning rate")
+    parser.add_argument("--val-every", type=COUNT, default=None,
                         help="validate every N steps (0: never)")
-    parser.add_argument("--val-batches", type=int, default=None,
+    parser.add_argument("--val-batches", type=POSITIVE_INT, default=None,
                         help="validation batches (default: preset)")
-    parser.add_argument("--log-every", type=int, default=None, help="log every N steps")
-    parser.add_argument("--checkpoint-every", type=int, default=None,
+    parser.add_argument("--log-every", type=POSITIVE_INT, default=None, help="log every N steps")
+    parser.add_argument("--checkpoint-every", type=POSITIVE_INT, default=None,
                         help="write RUN/last every N steps")
-    parser.add_argument("--workers", type=int, default=None, help="DataLoader workers")
+    parser.add_argument("--workers", type=COUNT, default=None, help="DataLoader workers")
     parser.add_argument("--model", action="append", default=[], metavar="NAME=VALUE",
                         help="override a model config field, e.g. discriminator_lr_scale=0.1 "
                         "(value read as JSON, else as a string; repeatable)")

@@ -9,7 +9,13 @@ from collections import Counter
 from tqdm import tqdm
 
 from flatlands.errors import FlatLandsDataError
-from flatlands.io.release import DEFAULT_OOD_SOURCES, Release
+from flatlands.io.release import (
+    DEFAULT_OOD_SOURCES,
+    Release,
+    canonical_source,
+    declared_ood,
+    resolve_ood_sources,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -30,8 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--ood-source", action="append", metavar="NAME", dest="ood_sources",
-        help=f"source to mark out-of-distribution; repeatable "
-             f"(default: {', '.join(DEFAULT_OOD_SOURCES)})",
+        help=f"source to mark out-of-distribution; repeatable; added to the sources the "
+             f"release declares OOD (flatlands build --ood-source) (default: those, and "
+             f"{', '.join(DEFAULT_OOD_SOURCES)} unless the release says otherwise)",
     )
     parser.add_argument(
         "--split-from", choices=("folder", "provenance"), default="folder",
@@ -43,10 +50,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    ood_sources = args.ood_sources if args.ood_sources else DEFAULT_OOD_SOURCES
     errors: list[FlatLandsDataError] = []
-    counts: Counter[tuple[str, str, bool]] = Counter()
-    with Release(args.release, ood_sources=ood_sources, split_from=args.split_from) as release:
+    counts: Counter[tuple[str, str]] = Counter()
+    declared: set[str] = set()
+    stated: set[str] = set()
+    with Release(args.release, split_from=args.split_from) as release:
         if not release.entries:
             raise FlatLandsDataError(release.path, "no observation folders found")
         progress = tqdm(release.entries, unit="obs", disable=args.quiet, file=sys.stderr)
@@ -59,12 +67,16 @@ def run(args: argparse.Namespace) -> int:
                 errors.append(error)
                 progress.write(f"invalid: {error}", file=sys.stderr)
                 continue
-            counts[(observation.split or "none", observation.source, observation.ood)] += 1
+            counts[(observation.split or "none", observation.source)] += 1
+            statement = declared_ood(observation.metadata)
+            if statement is not None:
+                (declared if statement else stated).add(observation.source)
         found = len(release)
+    ood = {canonical_source(s) for s in resolve_ood_sources(declared, args.ood_sources, stated)}
 
     print(f"{'split':<8} {'source':<16} {'ood':<4} {'observations':>12}")
-    for (split, source, ood), count in sorted(counts.items()):
-        print(f"{split:<8} {source:<16} {int(ood):<4} {count:>12}")
+    for (split, source), count in sorted(counts.items()):
+        print(f"{split:<8} {source:<16} {int(source in ood):<4} {count:>12}")
     valid = sum(counts.values())
     print(f"{found} observation folders: {valid} valid, {len(errors)} invalid")
     return 2 if errors else 0

@@ -12,7 +12,6 @@ from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.runner import subset_indices
 from flatlands.evaluation.sources import MethodSamples
 from flatlands.io.data import open_observations
-from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.predictions import prediction_path, read_info, write_info, write_prediction
 
 
@@ -25,7 +24,7 @@ def predict(
     batch_size: int = 16,
     limit: int | None = None,
     every: int = 1,
-    ood_sources: Sequence[str] = DEFAULT_OOD_SOURCES,
+    ood_sources: Sequence[str] | None = None,
     skip_invalid: bool = False,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -46,10 +45,9 @@ def predict(
         changed = sorted(k for k in info.keys() | previous.keys() if info.get(k) != previous.get(k))
         raise FlatLandsDataError(out / "predictions.json",
                                  f"written with other settings ({', '.join(changed)})")
-    out.mkdir(parents=True, exist_ok=True)
-    write_info(out, info)
-    observations = open_observations(data, split=split, ood_sources=tuple(ood_sources),
-                                     skip_invalid=skip_invalid)
+    observations = open_observations(
+        data, split=split, skip_invalid=skip_invalid,
+        ood_sources=None if ood_sources is None else tuple(ood_sources))
     indices = subset_indices(len(observations), limit, every)
     count = len(indices)
     written = existing = invalid = 0
@@ -67,6 +65,9 @@ def predict(
                     raise
                 invalid += 1
         if batch:
+            if not (out / "predictions.json").exists():  # first write: bad input fails before
+                out.mkdir(parents=True, exist_ok=True)
+                write_info(out, info)
             for obs, samples in zip(batch, source(batch), strict=True):
                 write_prediction(out, obs.obs_id, samples)
                 written += 1

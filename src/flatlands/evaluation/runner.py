@@ -4,15 +4,22 @@
 
 - ``run.json``: the settings of the run (a rerun with other settings is refused);
 - ``parts/part_<start>.json``: per-batch records, written atomically — a rerun skips
-  finished batches, so a killed evaluation resumes where it stopped;
+  finished batches, so a killed evaluation resumes where it stopped (and removes the
+  temporary files the kill left);
 - ``per_observation.csv``, ``summary.json``, ``tables.md``: the results;
 - ``gallery/<obs_id>.npz``: the K samples of the first ``gallery`` scored observations
   (predictions format), for the report's qualitative figures.
+
+A run that fails with an exception into an ``OUT`` that held no earlier run (no
+``run.json``) removes what it wrote (``OUT`` itself when it created it), so that a retry
+with other settings is not refused; an earlier run's files are never removed.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -29,9 +36,10 @@ from flatlands.files import (
     csv_text,
     nan_to_none,
     none_to_nan,
+    remove_temporary_files,
 )
-from flatlands.io.data import open_observations
-from flatlands.io.release import DEFAULT_OOD_SOURCES
+from flatlands.io.data import ReleaseObservations, open_observations
+from flatlands.io.store import PackedStore
 from flatlands.predictions import write_prediction
 
 RUN_FILE = "run.json"
@@ -62,7 +70,11 @@ def _check_run(out: Path, settings: dict[str, Any], overwrite: bool) -> None:
     """Refuse to resume into ``out`` when an earlier run there used other settings."""
     path = out / RUN_FILE
     if path.exists() and not overwrite:
-        previous = json.loads(path.read_text())
+        try:
+            previous = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+            raise FlatLandsDataError(path, f"not readable JSON ({error}): remove the file or "
+                                     "use --overwrite") from error
         if previous != settings:
             changed = sorted(k for k in settings.keys() | previous.keys()
                              if settings.get(k) != previous.get(k))
@@ -101,7 +113,7 @@ def evaluate(
     batch_size: int = 16,
     limit: int | None = None,
     every: int = 1,
-    ood_sources: Sequence[str] = DEFAULT_OOD_SOURCES,
+    ood_sources: Sequence[str] | None = None,
     skip_invalid: bool = False,
     overwrite: bool = False,
     progress: bool = True,
@@ -117,7 +129,11 @@ def evaluate(
         batch_size: observations per batch (also the resumption unit).
         limit: score only the first ``limit`` observations (of the ``every`` subset).
         every: score every ``every``-th observation (an evenly spread subset; 1 = all).
-        ood_sources: source names marked out-of-distribution.
+        ood_sources: source names marked out-of-distribution, added to those the data
+            declares (``flatlands build --ood-source``); None: the declared ones, and
+            ``ScanNet++`` unless the data says otherwise (a store: those chosen at pack
+            time; see :func:`~flatlands.io.release.resolve_ood_sources`). The sources used
+            are recorded in ``run.json`` and the summary's settings.
         skip_invalid: skip (and count) invalid observations instead of stopping.
         overwrite: discard an earlier run in ``out`` instead of resuming it.
         gallery: keep the samples of the first ``gallery`` scored observations in
@@ -128,20 +144,84 @@ def evaluate(
     """
     out = Path(out)
     observations = open_observations(
-        data, split=split, ood_sources=tuple(ood_sources), skip_invalid=skip_invalid
+        data, split=split, skip_invalid=skip_invalid,
+        ood_sources=None if ood_sources is None else tuple(ood_sources),
     )
     indices = subset_indices(len(observations), limit, every)
     count = len(indices)
     if count == 0:
         raise FlatLandsDataError(data, f"no observations to evaluate (split {split!r})")
+    _warn_unmatched(source, observations, data)
     settings = {"data": str(Path(data).resolve()), "split": split, "limit": limit,
-                "batch_size": batch_size, "ood_sources": list(ood_sources),
+                "batch_size": batch_size, "ood_sources": list(observations.ood_sources),
                 "skip_invalid": skip_invalid, **source.describe()}
     if every != 1:  # recorded only when used, so earlier run.json files still match
         settings["every"] = every
-    out.mkdir(parents=True, exist_ok=True)
-    _check_run(out, settings, overwrite)
+    fresh = not (out / RUN_FILE).exists()  # no earlier run here: a failure removes its files
+    created = [path for path in (out, *(out / name for name in _RUN_OUTPUTS))
+               if not path.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        _check_run(out, settings, overwrite)
+        for folder in (out, out / "parts", out / GALLERY_DIR):
+            if folder.is_dir():
+                remove_temporary_files(folder)  # left by a killed run
+        return _score(observations, indices, source, out, data, batch_size=batch_size,
+                      skip_invalid=skip_invalid, progress=progress, gallery=gallery,
+                      settings=settings)
+    except Exception:  # not KeyboardInterrupt: an interrupted run stays resumable
+        if fresh:
+            _remove_created(out, created)
+        raise
 
+
+_RUN_OUTPUTS: tuple[str, ...] = (RUN_FILE, "parts", GALLERY_DIR, CSV_FILE, SUMMARY_FILE,
+                                 TABLES_FILE)
+"""What :func:`evaluate` writes into ``OUT``."""
+
+
+def _remove_created(out: Path, created: Sequence[Path]) -> None:
+    """Remove what a failed first run wrote: ``out`` when it created it, else the outputs
+    that did not exist before it (and temporary files of its writes)."""
+    if out in created:
+        shutil.rmtree(out, ignore_errors=True)
+        return
+    if not out.is_dir():
+        return
+    for path in created:
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+    remove_temporary_files(out)
+
+
+def _all_obs_ids(observations: Any) -> list[str]:
+    """The ids of every observation of the data ``observations`` was opened from (every
+    split; listed without reading metadata or maps)."""
+    if isinstance(observations, ReleaseObservations):
+        return [entry.obs_id for entry in observations.release.entries]
+    if isinstance(observations, PackedStore) and observations.split is not None:
+        return [entry.obs_id for entry in PackedStore(observations.path).entries]
+    return [entry.obs_id for entry in observations.entries]
+
+
+def _warn_unmatched(source: SampleSource, observations: Any, data: str | Path) -> None:
+    """One stderr line when a predictions folder holds files of no observation of the data
+    (files of other splits or outside ``--limit`` / ``--every`` are not counted)."""
+    if not isinstance(source, PredictionSamples):
+        return
+    unmatched = source.unmatched(_all_obs_ids(observations))
+    if unmatched:
+        print(f"warning: {len(unmatched)} prediction files in {source.folder} match no "
+              f"observation of {data} and are ignored (e.g. {unmatched[0]})", file=sys.stderr)
+
+
+def _score(observations: Any, indices: Sequence[int], source: SampleSource, out: Path,
+           data: str | Path, *, batch_size: int, skip_invalid: bool, progress: bool,
+           gallery: int, settings: dict[str, Any]) -> dict[str, Any]:
+    """Score the batches of ``indices`` (resuming finished ones) and write the results."""
+    count = len(indices)
     records: list[dict[str, Any]] = []
     skipped: list[str] = []
     starts = range(0, count, batch_size)

@@ -3,7 +3,7 @@ predictions folder. The evaluator treats both alike."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +69,13 @@ class PredictionSamples:
         return {"predictions": str(self.folder.resolve()), "method": self.label,
                 "samples": self.samples}
 
+    def unmatched(self, obs_ids: Iterable[str]) -> list[str]:
+        """Names of the folder's prediction files (``<obs_id>.npz``) whose id is not in
+        ``obs_ids``, sorted; hidden files (e.g. temporary ones) are not counted."""
+        known = set(obs_ids)
+        return sorted(path.name for path in self.folder.glob("*.npz")
+                      if not path.name.startswith(".") and path.stem not in known)
+
     def __call__(self, observations: Sequence[Observation]) -> np.ndarray:
         batch = [read_prediction(self.folder, obs) for obs in observations]
         for obs, samples in zip(observations, batch, strict=True):
@@ -106,5 +113,9 @@ def method_source(name: str, checkpoint: str | None, samples: int, seed: int,
     """
     options = {key: value for key, value in options.items() if value is not None}
     check_sampler_options(name, options)
-    method = create_method(name, checkpoint, **options)
+    try:
+        method = create_method(name, checkpoint, **options)
+    except KeyError as error:  # an unknown name: the message lists the registered ones
+        raise FlatLandsDataError("--method", str(error.args[0] if error.args else error)
+                                 ) from error
     return MethodSamples(method, samples, seed, checkpoint=checkpoint)

@@ -9,6 +9,7 @@ store, which holds only checked observations).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import zipfile
 from collections.abc import Iterable, Iterator
@@ -19,14 +20,16 @@ from tqdm import tqdm
 
 from flatlands.errors import FlatLandsDataError
 from flatlands.io.release import (
-    DEFAULT_OOD_SOURCES,
     MAP_FILES,
     METADATA_FILE,
     Release,
     ReleaseEntry,
+    canonical_source,
     canonical_split,
+    declared_ood,
     decode_metadata,
     metadata_source,
+    resolve_ood_sources,
 )
 from flatlands.io.store import (
     MANIFEST_NAME,
@@ -68,7 +71,12 @@ class ReleaseObservations:
         path: release folder or ``.zip`` archive.
         split: ``train``, ``val``/``validation``, ``test``, ``unsplit`` (observations
             without a split), or None for all.
-        ood_sources: source names declared out-of-distribution.
+        ood_sources: source names declared out-of-distribution, added to those the release
+            declares (``provenance.ood``); None = none given: the declared ones, and
+            :data:`~flatlands.io.release.DEFAULT_OOD_SOURCES` for the sources the release
+            says nothing about (:func:`~flatlands.io.release.resolve_ood_sources`). What
+            the release declares is read from the listed observations (the wanted split's,
+            and any whose split only their metadata gives).
         skip_invalid: an observation whose folder lacks a file or whose metadata is bad is
             left out and its error kept in :attr:`errors` (instead of raised); iteration
             also skips and records observations whose maps are bad.
@@ -78,6 +86,8 @@ class ReleaseObservations:
         release: the underlying :class:`~flatlands.io.release.Release`.
         entries: the listed observations, in release order.
         errors: the errors of skipped observations.
+        ood_sources: the OOD sources used (as
+            :func:`~flatlands.io.release.resolve_ood_sources` lists them).
 
     Raises:
         FlatLandsDataError: no such folder/archive, no observation folder, an unknown
@@ -89,11 +99,12 @@ class ReleaseObservations:
         path: str | os.PathLike[str],
         *,
         split: str | None = None,
-        ood_sources: Iterable[str] = DEFAULT_OOD_SOURCES,
+        ood_sources: Iterable[str] | None = None,
         skip_invalid: bool = False,
         progress: bool = False,
     ) -> None:
-        self.release = Release(path, ood_sources=ood_sources)
+        given = None if ood_sources is None else tuple(ood_sources)
+        self.release = Release(path, ood_sources=given or ())
         self.path = self.release.path
         self.split = split
         self.skip_invalid = skip_invalid
@@ -104,6 +115,8 @@ class ReleaseObservations:
             raise FlatLandsDataError(str(self.path), "no observation folders found")
         wanted = _wanted_split(split, self.path)
         folder_decides = self.release.split_from == "folder"
+        declared: set[str] = set()
+        stated: set[str] = set()
         archive = zipfile.ZipFile(self.path) if self.release.is_archive else None
         try:
             for entry in tqdm(self.release.entries, desc="listing", unit="obs",
@@ -112,21 +125,30 @@ class ReleaseObservations:
                         and entry.folder_split != wanted):
                     continue  # its split folder already says it is not wanted
                 try:
-                    listed = self._list(entry, archive)
+                    listed, statement = self._list(entry, archive)
                 except FlatLandsDataError as error:
                     if not skip_invalid:
                         raise
                     self.errors.append(error)
                     continue
+                if statement is not None:
+                    (declared if statement else stated).add(listed.source)
                 if wanted is None or (listed.split or UNSPLIT) == wanted:
                     self.entries.append(listed)
                     self._chosen.append(entry)
         finally:
             if archive is not None:
                 archive.close()
+        self.ood_sources: tuple[str, ...] = resolve_ood_sources(declared, given, stated)
+        self.release.ood_sources = frozenset(canonical_source(s) for s in self.ood_sources)
+        self.entries = [dataclasses.replace(e, ood=e.source in self.release.ood_sources)
+                        for e in self.entries]
 
-    def _list(self, entry: ReleaseEntry, archive: zipfile.ZipFile | None) -> ObservationEntry:
-        """Split, source and OOD flag of one observation folder, from its metadata.json."""
+    def _list(self, entry: ReleaseEntry, archive: zipfile.ZipFile | None
+              ) -> tuple[ObservationEntry, bool | None]:
+        """Split and source of one observation folder (OOD flag not yet set), and what it
+        declares about its source (:func:`~flatlands.io.release.declared_ood`), from its
+        metadata.json."""
         for name in _REQUIRED_FILES:
             if name not in entry.files:
                 raise FlatLandsDataError(self.release.where(entry, name), f"missing {name}")
@@ -134,9 +156,8 @@ class ReleaseObservations:
         source = metadata_source(metadata) or entry.folder_source or "unknown"
         return ObservationEntry(
             obs_id=entry.obs_id, location=self.release.where(entry),
-            split=self.release.split_of(entry, metadata), source=source,
-            ood=source in self.release.ood_sources,
-        )
+            split=self.release.split_of(entry, metadata), source=source, ood=False,
+        ), declared_ood(metadata)
 
     def _metadata(self, entry: ReleaseEntry, archive: zipfile.ZipFile | None) -> dict[str, Any]:
         where = self.release.where(entry, METADATA_FILE)
@@ -211,9 +232,11 @@ def open_observations(
         path: store folder, release folder or release ``.zip``.
         split: ``train``, ``val``/``validation``, ``test``, ``unsplit`` (no split) or None
             for all.
-        ood_sources: source names declared out-of-distribution; None means the default
-            (:data:`~flatlands.io.release.DEFAULT_OOD_SOURCES`) for a release and the
-            sources chosen at pack time for a store.
+        ood_sources: source names declared out-of-distribution, added to those the data
+            declares (``flatlands build --ood-source``). None means: for a release, the
+            declared ones, and :data:`~flatlands.io.release.DEFAULT_OOD_SOURCES` for the
+            sources it says nothing about; for a store, the sources chosen at pack time.
+            The result's ``ood_sources`` says which were used.
         skip_invalid: releases only (see :class:`ReleaseObservations`); a store has no
             invalid observations.
         progress: releases only: a progress bar while listing.
@@ -230,7 +253,7 @@ def open_observations(
     if path.is_dir() or zipfile.is_zipfile(path):
         return ReleaseObservations(
             path, split=split, skip_invalid=skip_invalid, progress=progress,
-            ood_sources=DEFAULT_OOD_SOURCES if ood_sources is None else ood_sources,
+            ood_sources=ood_sources,
         )
     raise FlatLandsDataError(
         str(path), "neither a FlatLands store (no manifest.json) nor a release folder or "

@@ -28,6 +28,12 @@ Choices this module makes where SPEC §6 is silent (also in the docstrings below
   ``scene.source``, else a known source name among the components of
   ``provenance.original_path``, else among the folders above the observation, else
   ``"unknown"``. Known names are spelled canonically (``scannetpp`` -> ``ScanNet++``).
+- OOD: a release records a source declared out-of-distribution at build time as
+  ``provenance.ood: true`` in each of its observations (``false`` for the others);
+  readers that list the whole release first (:mod:`flatlands.io.data`, the store) treat
+  the declared sources plus the caller's as OOD, and without the caller's, ``ScanNet++``
+  too unless the release says otherwise (:func:`resolve_ood_sources`). :class:`Release`
+  itself flags exactly the ``ood_sources`` it is given.
 - Bad input raises :class:`~flatlands.errors.FlatLandsDataError` whose ``where`` is the
   file (``archive.zip!/member`` inside a zip) and ``rule`` the reason. Missing optional
   metadata keys and sections are tolerated; a section that is present must be an object.
@@ -47,6 +53,7 @@ import math
 import os
 import re
 import zipfile
+import zlib
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -84,7 +91,12 @@ SOURCES: tuple[str, ...] = ("3RScan", "ARKitScenes", "Matterport3D", "ScanNet", 
 """The six FlatLands source data sets, spelled as the release spells them."""
 
 DEFAULT_OOD_SOURCES: tuple[str, ...] = ("ScanNet++",)
-"""Sources declared test-only out-of-distribution in FlatLands."""
+"""Sources declared test-only out-of-distribution in FlatLands (used for the sources about
+which neither the data nor the caller says anything: see :func:`resolve_ood_sources`)."""
+
+OOD_KEY: str = "ood"
+"""``provenance.ood``: whether the build declared the observation's source
+out-of-distribution (``flatlands build --ood-source``); absent in the FlatLands release."""
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 """Split values of :attr:`Observation.split`."""
@@ -269,6 +281,46 @@ def metadata_source(metadata: Mapping[str, Any]) -> str | None:
             if (source := _known_source(part)) is not None:
                 return source
     return None
+
+
+def declared_ood(metadata: Mapping[str, Any]) -> bool | None:
+    """What the metadata declares about its source (``provenance.ood``, see
+    :data:`OOD_KEY`): True (OOD), False (not OOD), or None when it says nothing."""
+    provenance = metadata.get("provenance") if isinstance(metadata, Mapping) else None
+    value = provenance.get(OOD_KEY) if isinstance(provenance, Mapping) else None
+    return value if isinstance(value, bool) else None
+
+
+def resolve_ood_sources(declared: Iterable[str], given: Iterable[str] | None,
+                        stated: Iterable[str] = ()) -> tuple[str, ...]:
+    """The OOD sources of a read: those the data declares OOD plus those ``given``; with
+    none given, plus the default (:data:`DEFAULT_OOD_SOURCES`, ScanNet++) for the sources
+    the data says nothing about.
+
+    So the FlatLands release (which says nothing) keeps ScanNet++ OOD, a build made with
+    ``--ood-source KTH`` has KTH OOD without the flag, and a source a build kept in
+    distribution (``provenance.ood: false``) is not made OOD by the default.
+
+    Args:
+        declared: sources the data declares OOD (``provenance.ood: true``, or a store's
+            ``declared_ood_sources``).
+        given: names the caller gives (``--ood-source``); None = none given. An empty
+            sequence is "given, none": only the declared sources.
+        stated: further sources the data makes a statement about (``provenance.ood:
+            false``); the default does not apply to them.
+
+    Returns:
+        the given names in their order and spelling, then the others (declared, and with
+        none given the default ones the data says nothing about) not among them, in
+        canonical spelling, sorted (as a store's manifest lists them).
+    """
+    chosen = [] if given is None else list(given)
+    declared_names = {canonical_source(name) for name in declared}
+    others = set(declared_names)
+    if given is None:
+        stated_names = declared_names | {canonical_source(name) for name in stated}
+        others |= {canonical_source(name) for name in DEFAULT_OOD_SOURCES} - stated_names
+    return (*chosen, *sorted(others - {canonical_source(name) for name in chosen}))
 
 
 def map_statistics(
@@ -591,7 +643,8 @@ class Release:
                 relative = f"{entry.location}/{file_name}" if entry.location else file_name
                 return self._zip().read(self._members.get(relative, relative))
             return (self.path / entry.location / file_name).read_bytes()
-        except (OSError, zipfile.BadZipFile, EOFError, KeyError) as error:
+        except (OSError, zipfile.BadZipFile, zlib.error, EOFError, KeyError) as error:
+            # zlib.error: a damaged deflated member of an archive whose directory is intact
             raise FlatLandsDataError(where, f"cannot read the file ({error})") from error
 
     # -- reading
@@ -876,6 +929,7 @@ __all__ = [
     "DEFAULT_OOD_SOURCES",
     "MAP_FILES",
     "METADATA_FILE",
+    "OOD_KEY",
     "SOURCES",
     "SPLITS",
     "SPLIT_FOLDERS",
@@ -885,6 +939,7 @@ __all__ = [
     "build_metadata",
     "canonical_source",
     "canonical_split",
+    "declared_ood",
     "decode_map",
     "decode_metadata",
     "encode_map",
@@ -893,6 +948,7 @@ __all__ = [
     "map_statistics",
     "metadata_source",
     "read_release",
+    "resolve_ood_sources",
     "write_observation",
     "write_release",
 ]

@@ -7,7 +7,8 @@ observation touches one contiguous blob.
 Layout of a store folder ``OUT/``::
 
     OUT/manifest.json       format name + version, store id, map size, per-split counts,
-                            OOD sources used
+                            OOD sources used (``ood_sources``) and those the packed
+                            release declared (``declared_ood_sources``, ``provenance.ood``)
     OUT/<split>.flst        one data file per split (``train``, ``val``, ``test``; observations
                             whose split is None go to ``unsplit.flst``)
 
@@ -68,7 +69,13 @@ from tqdm import tqdm
 from flatlands import __version__
 from flatlands.errors import FlatLandsDataError, InvariantError
 from flatlands.files import atomic_write_text, json_default
-from flatlands.io.release import DEFAULT_OOD_SOURCES, SPLITS, Release, canonical_source
+from flatlands.io.release import (
+    SPLITS,
+    Release,
+    canonical_source,
+    declared_ood,
+    resolve_ood_sources,
+)
 from flatlands.observation import MAP_NAMES, Observation, check_invariants
 from flatlands.quantities import floor_prevalence, r_cond
 
@@ -384,6 +391,7 @@ def write_store(
     out: str | os.PathLike[str],
     *,
     ood_sources: Iterable[str] | None = None,
+    ood_from_metadata: bool = False,
     progress: bool = False,
 ) -> dict[str, int]:
     """Pack observations into a store folder ``out`` (created if missing).
@@ -402,6 +410,12 @@ def write_store(
         ood_sources: source names declared OOD (canonical spelling applied); each
             observation's ``ood`` flag is recomputed from its source. None keeps each
             observation's own ``ood`` flag and records the flagged sources in the manifest.
+        ood_from_metadata: flag instead the sources the observations' metadata declares OOD
+            (``provenance.ood``) plus ``ood_sources`` (None = none given: then also the
+            default ``ScanNet++`` unless the metadata says otherwise; see
+            :func:`~flatlands.io.release.resolve_ood_sources`). Either way the declared
+            sources are recorded in the manifest as ``declared_ood_sources``, so that a
+            store read with other ``ood_sources`` adds them as a release folder would.
         progress: show a tqdm progress bar.
 
     Returns:
@@ -422,6 +436,9 @@ def write_store(
     shape: tuple[int, int] | None = None
     seen_ids: set[str] = set()
     flagged: set[str] = set()
+    declared: set[str] = set()
+    stated: set[str] = set()
+    ood_sources = None if ood_sources is None else tuple(ood_sources)
     ood_names = None if ood_sources is None else {canonical_source(s) for s in ood_sources}
     total = len(observations) if hasattr(observations, "__len__") else None
     try:
@@ -437,6 +454,9 @@ def write_store(
             if obs.obs_id in seen_ids:
                 raise FlatLandsDataError(obs.obs_id, "duplicate observation id in the store")
             seen_ids.add(obs.obs_id)
+            statement = declared_ood(obs.metadata)
+            if statement is not None:
+                (declared if statement else stated).add(canonical_source(obs.source))
             ood = obs.ood if ood_names is None else canonical_source(obs.source) in ood_names
             if ood:
                 flagged.add(obs.source)
@@ -444,6 +464,13 @@ def write_store(
             if key not in writers:
                 writers[key] = _SplitWriter(out, key, *shape)
             writers[key].add(obs, position, ood)
+        if ood_from_metadata:  # the declared sources are known only now: set every flag again
+            ood_names = {canonical_source(s)
+                         for s in resolve_ood_sources(declared, ood_sources, stated)}
+            for writer in writers.values():
+                names = list(writer.sources)
+                writer.ood = [canonical_source(names[code]) in ood_names
+                              for code in writer.source_codes]
         splits: dict[str, dict[str, Any]] = {}
         for key in _split_order(writers):
             size = writers[key].finish(store_id, None if key == UNSPLIT else key)
@@ -455,6 +482,7 @@ def write_store(
             "created_by": f"flatlands {__version__}", "codec": _CODEC,
             "map_names": list(MAP_NAMES), "map_size": [height, width],
             "ood_sources": sorted(flagged if ood_names is None else ood_names),
+            "declared_ood_sources": sorted(declared),
             "total": sum(split["count"] for split in splits.values()), "splits": splits,
         }
         for key in splits:
@@ -648,8 +676,10 @@ class PackedStore(Sequence[Observation]):
         split: ``train``, ``val`` (or ``validation``), ``test``, ``unsplit`` (observations
             without split) or another split key of the manifest; None for all. A standard
             split the store lacks gives an empty store.
-        ood_sources: source names declared OOD (canonical spelling applied); None keeps
-            the flags decided when the store was packed.
+        ood_sources: source names declared OOD (canonical spelling applied), added to
+            those the packed release declared (the manifest's ``declared_ood_sources``, as
+            a release folder read with them would); None keeps the flags decided when the
+            store was packed.
 
     Attributes:
         path: the store folder.
@@ -657,6 +687,7 @@ class PackedStore(Sequence[Observation]):
         r_cond: float64 ``(N,)``, |F_obs| / |F*| per observation (no map decoded).
         floor_prevalence: float64 ``(N,)``, |F* & M_eval| / |M_eval| per observation.
         ood: bool ``(N,)``, the OOD flag per observation.
+        ood_sources: the OOD sources used (the manifest's when ``ood_sources`` is None).
         errors: always empty (a store holds only checked observations); kept so that a
             store and a release read through :func:`flatlands.io.data.open_observations`
             can be used interchangeably.
@@ -699,9 +730,12 @@ class PackedStore(Sequence[Observation]):
             [np.array(f.sources, dtype=object)[f.source_codes] for f in files], object
         )[order].tolist()
         if ood_sources is None:
+            self.ood_sources: tuple[str, ...] = tuple(self.manifest.get("ood_sources", ()))
             self.ood: np.ndarray = column([f.ood for f in files], np.bool_)[order]
         else:
-            names = {canonical_source(name) for name in ood_sources}
+            self.ood_sources = resolve_ood_sources(
+                self.manifest.get("declared_ood_sources", ()), tuple(ood_sources))
+            names = {canonical_source(name) for name in self.ood_sources}
             flags = {source: canonical_source(source) in names for source in set(self._sources)}
             self.ood = np.array([flags[source] for source in self._sources], dtype=bool)
         self._ood: list[bool] = self.ood.tolist()
@@ -783,7 +817,7 @@ def pack_release(
     release_path: str | os.PathLike[str],
     out: str | os.PathLike[str],
     *,
-    ood_sources: Iterable[str] = DEFAULT_OOD_SOURCES,
+    ood_sources: Iterable[str] | None = None,
     skip_invalid: bool = False,
     progress: bool = True,
     workers: int = 4,
@@ -793,7 +827,9 @@ def pack_release(
     Args:
         release_path: the release folder or ``.zip`` archive.
         out: the store folder (see :func:`write_store` for what it may already hold).
-        ood_sources: source names declared OOD.
+        ood_sources: source names declared OOD, added to those the release declares
+            (``provenance.ood``, written by ``flatlands build --ood-source``); None = none
+            given: the declared ones, and ``ScanNet++`` unless the release says otherwise.
         skip_invalid: skip bad observations (returned in ``errors``) instead of stopping at
             the first one (then nothing is written).
         progress: show a tqdm progress bar (on stderr).
@@ -811,9 +847,9 @@ def pack_release(
     release_path, out = Path(release_path), Path(out)
     if out.resolve() == release_path.resolve():
         raise FlatLandsDataError(str(out), "the store folder cannot be the release itself")
-    ood_sources = tuple(ood_sources)
+    ood_sources = None if ood_sources is None else tuple(ood_sources)
     errors: list[FlatLandsDataError] = []
-    with Release(release_path, ood_sources=ood_sources) as release:
+    with Release(release_path, ood_sources=ood_sources or ()) as release:
         if not release.entries:
             raise FlatLandsDataError(str(release_path), "no observation folders found")
         observations = tqdm(
@@ -821,7 +857,7 @@ def pack_release(
                                       workers=workers),
             total=len(release), desc="packing", unit="obs", disable=not progress,
         )
-        counts = write_store(observations, out, ood_sources=ood_sources)
+        counts = write_store(observations, out, ood_sources=ood_sources, ood_from_metadata=True)
     manifest = _read_manifest(out)
     total = int(manifest["total"])
     store_bytes = sum(int(split["bytes"]) for split in manifest["splits"].values())

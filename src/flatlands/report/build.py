@@ -24,6 +24,7 @@ from flatlands.evaluation.sweep import render_sweep
 from flatlands.evaluation.tables import observation_counts, table_sections
 from flatlands.files import atomic_write_json, atomic_write_text, folder_writer, nan_to_none
 from flatlands.io.data import open_observations
+from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.observation import Observation
 from flatlands.report import figures
 from flatlands.report.config import FIGURES_DIR, HTML_FILE, JSON_FILE, MARKDOWN_FILE, ReportConfig
@@ -146,7 +147,8 @@ _RUN_KEYS = ("data", "split", "every", "limit", "batch_size", "ood_sources", "sk
 
 def runs_table(evaluations: Sequence[EvaluationResult]) -> str:
     """What produced each row: checkpoint, K, seed, sampler settings (steps, guidance, NFE
-    per sample) and the scored subset, from each ``run.json``."""
+    per sample) and the scored subset (with its OOD sources when they are not the default
+    ScanNet++, e.g. declared by the release), from each ``run.json``."""
     lines = ["| Method | K | seed | checkpoint | settings | observations |",
              "|---|---|---|---|---|---|"]
     for result in evaluations:
@@ -158,6 +160,9 @@ def runs_table(evaluations: Sequence[EvaluationResult]) -> str:
             subset += f", every {settings['every']}th"
         if settings.get("limit") is not None:
             subset += f", first {settings['limit']}"
+        ood = settings.get("ood_sources")
+        if ood is not None and list(ood) != list(DEFAULT_OOD_SOURCES):
+            subset += f", OOD {', '.join(ood) or 'none'}"
         checkpoint = settings.get("checkpoint") or settings.get("predictions")
         checkpoint = f"`{checkpoint}`" if checkpoint else "–"
         lines.append(f"| {result.label} | {result.samples} | {settings.get('seed', '–')} | "

@@ -47,7 +47,8 @@ class BenchmarkConfig:
         samples: K for stochastic methods (deterministic ones are scored with K = 1).
         seed: run seed.
         split, every, limit, batch_size, ood_sources: the evaluated observations (as
-            ``flatlands evaluate``).
+            ``flatlands evaluate``; ``ood_sources`` None: those the data declares, and
+            ``ScanNet++`` unless the data says otherwise).
         guidance: guidance scales to sweep for every method with a sampler (empty: none).
         steps: sampler steps of every method with a sampler (None: each method's default).
         multi_solution_groups: multi-solution cases to build (0: no study);
@@ -65,7 +66,7 @@ class BenchmarkConfig:
     every: int = 1
     limit: int | None = None
     batch_size: int = 16
-    ood_sources: tuple[str, ...] = DEFAULT_OOD_SOURCES
+    ood_sources: tuple[str, ...] | None = None
     guidance: tuple[float, ...] = ()
     steps: int | None = None
     multi_solution_groups: int = 0
@@ -150,6 +151,8 @@ def run_benchmark(config: BenchmarkConfig, out: str | Path, *,
     out.mkdir(parents=True, exist_ok=True)
     plan = {**asdict(config), "methods": [asdict(m) for m in planned]}
     plan["report"] = asdict(config.report)
+    if config.ood_sources is None:  # recorded as before, so earlier benchmark folders resume
+        plan["ood_sources"] = list(DEFAULT_OOD_SOURCES)
     _check_plan(out, plan)
     options = dict(split=config.split, every=config.every, limit=config.limit,
                    batch_size=config.batch_size, ood_sources=config.ood_sources,

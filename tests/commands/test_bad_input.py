@@ -1,0 +1,214 @@
+"""Every command refuses bad input with exit 2 and a one-line message, never a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import zipfile
+from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flatlands import cli
+from flatlands.commands._common import NumberRule
+from flatlands.io.release import write_release
+from flatlands.observation import Observation
+
+
+@pytest.fixture(scope="module")
+def tiny_release(tmp_path_factory) -> Path:
+    """Two valid test observations: a room with the camera's wedge observed."""
+    root = tmp_path_factory.mktemp("release")
+    observations = []
+    for index in range(2):
+        valid = np.zeros((256, 256), bool)
+        valid[20:236, 10 + index:246] = True
+        unobserved = valid.copy()
+        unobserved[120:192, 80:176] = False
+        floor = valid.copy()
+        floor[40:60, 30:50] = False
+        observations.append(Observation(
+            obs_id=f"b{index}", floor=floor, observed_floor=floor & ~unobserved,
+            unobserved=unobserved, valid=valid, split="test", source="ScanNet"))
+    write_release(observations, root)
+    return root
+
+
+def _subparsers() -> dict[str, argparse.ArgumentParser]:
+    parser = cli.build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
+
+
+def _required(parser: argparse.ArgumentParser, tmp: Path) -> list[str]:
+    """Syntactically valid values for the required arguments (nothing runs before the
+    number rules are checked, so they need not exist)."""
+    argv: list[str] = []
+    for action in parser._actions:
+        if action.option_strings and not action.required:
+            continue
+        if isinstance(action, argparse._HelpAction):
+            continue
+        value = action.choices[0] if action.choices else str(tmp / f"x_{action.dest}")
+        count = action.nargs if isinstance(action.nargs, int) else 1
+        argv += ([action.option_strings[0]] if action.option_strings else []) + [value] * count
+    return argv
+
+
+def _run(argv: list[str]) -> tuple[int, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        try:
+            status = cli.main(argv)
+        except SystemExit as exit_:
+            status = exit_.code
+    return int(status), out.getvalue() + err.getvalue()
+
+
+def _numeric_cases() -> list[tuple[str, str, str]]:
+    cases = []
+    for name, parser in _subparsers().items():
+        for action in parser._actions:
+            if isinstance(action.type, NumberRule):
+                cases += [(name, action.option_strings[0], bad) for bad in action.type.bad_values]
+    return cases
+
+
+def test_every_numeric_option_has_a_rule() -> None:
+    loose = [f"{name} {action.option_strings}" for name, parser in _subparsers().items()
+             for action in parser._actions if action.type in (int, float)]
+    assert loose == []
+
+
+@pytest.mark.parametrize(("command", "option", "value"), _numeric_cases())
+def test_a_bad_number_exits_2_naming_the_option(command, option, value, tmp_path) -> None:
+    parser = _subparsers()[command]
+    action = next(a for a in parser._actions if option in a.option_strings)
+    count = action.nargs if isinstance(action.nargs, int) else 1
+    values = [value] + ["1"] * (count - 1)
+    status, printed = _run([command, *_required(parser, tmp_path), option, *values])
+    assert status == 2
+    assert "Traceback" not in printed and option in printed and value in printed
+    assert list(tmp_path.iterdir()) == []  # nothing was written
+
+
+# --------------------------------------------------------------------------- bad files
+
+
+def _bad_files(tmp: Path) -> dict[str, Path]:
+    """A missing, an empty, a truncated and a garbage file of each kind."""
+    files = {"missing": tmp / "missing.zip", "empty": tmp / "empty.zip",
+             "garbage": tmp / "garbage.zip", "truncated": tmp / "truncated.zip"}
+    files["empty"].write_bytes(b"")
+    files["garbage"].write_bytes(np.random.default_rng(0).bytes(4096))
+    with zipfile.ZipFile(tmp / "whole.zip", "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("test/obs_a/metadata.json", json.dumps({"obs_id": "a"}) * 50)
+    whole = (tmp / "whole.zip").read_bytes()
+    files["truncated"].write_bytes(whole[: len(whole) // 2])
+    return files
+
+
+def _damaged_release_zip(release: Path, tmp: Path) -> Path:
+    """The zip of a valid release with the deflated bytes of one member overwritten: the
+    archive opens, its directory is fine, and reading that member fails (zlib or CRC)."""
+    path = tmp / "damaged.zip"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
+        for file in sorted(release.rglob("*")):
+            if file.is_file():
+                archive.write(file, file.relative_to(release).as_posix())
+    with zipfile.ZipFile(path) as archive:
+        member = next(info for info in archive.infolist() if info.filename.endswith(".png"))
+    data = bytearray(path.read_bytes())
+    start = member.header_offset + 30 + len(member.filename.encode()) + len(member.extra)
+    for offset in range(start + 4, start + min(member.compress_size, 64)):
+        data[offset] ^= 0x5A
+    path.write_bytes(bytes(data))
+    return path
+
+
+DATA_COMMANDS = {
+    "validate": lambda data, out: ["validate", str(data)],
+    "pack": lambda data, out: ["pack", str(data), str(out)],
+    "evaluate": lambda data, out: ["evaluate", "--data", str(data), "--method", "all_floor",
+                                   "--out", str(out), "--quiet"],
+    "predict": lambda data, out: ["predict", "--data", str(data), "--method", "all_floor",
+                                  "--out", str(out)],
+    "train": lambda data, out: ["train", "--method", "unet", "--data", str(data), "--out",
+                                str(out), "--steps", "2", "--quiet"],
+}
+
+
+@pytest.mark.parametrize("kind", ["missing", "empty", "truncated", "garbage"])
+@pytest.mark.parametrize("command", sorted(DATA_COMMANDS))
+def test_a_bad_data_file_exits_2_naming_it(command, kind, tmp_path) -> None:
+    data = _bad_files(tmp_path)[kind]
+    out = tmp_path / "out"
+    status, printed = _run(DATA_COMMANDS[command](data, out))
+    assert status == 2, printed
+    assert "Traceback" not in printed and data.name in printed
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", sorted(DATA_COMMANDS))
+def test_a_damaged_member_of_a_release_zip_exits_2(command, tmp_path, tiny_release) -> None:
+    data = _damaged_release_zip(tiny_release, tmp_path)
+    out = tmp_path / "out"
+    argv = DATA_COMMANDS[command](data, out)
+    status, printed = _run(argv)
+    assert status == 2 and "damaged.zip" in printed and "Traceback" not in printed, printed
+    assert not out.exists() or list(out.iterdir()) == []
+    if command != "train":  # skipping the damaged observation, the others go on
+        status, printed = _run([*argv, "--skip-invalid"])
+        assert status in (0, 2) and "Traceback" not in printed, printed
+
+
+@pytest.mark.parametrize("kind", ["missing", "empty", "truncated", "garbage"])
+def test_a_bad_checkpoint_exits_2_naming_the_file(kind, tmp_path, tiny_release) -> None:
+    model = tmp_path / "model"
+    if kind != "missing":
+        model.mkdir()
+        config = {"format": "flatlands-model/1", "method": "unet", "model": {},
+                  "resolution": 64, "train": None}
+        (model / "config.json").write_text(json.dumps(config))
+        weights = {"empty": b"", "truncated": b"\x10\x00\x00\x00\x00\x00\x00\x00{\"a\":",
+                   "garbage": np.random.default_rng(1).bytes(512)}[kind]
+        (model / "model.safetensors").write_bytes(weights)
+    out = tmp_path / "out"
+    status, printed = _run(["evaluate", "--data", str(tiny_release), "--method", "unet",
+                            "--checkpoint", str(model), "--out", str(out), "--quiet"])
+    assert status == 2, printed
+    assert "Traceback" not in printed and "model" in printed
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize("content", ["", "{", "[1, 2]", '{"format": "other"}'])
+def test_a_bad_model_config_exits_2_naming_config_json(content, tmp_path, tiny_release) -> None:
+    model = tmp_path / "model"
+    model.mkdir()
+    (model / "config.json").write_text(content)
+    (model / "model.safetensors").write_bytes(b"")
+    status, printed = _run(["evaluate", "--data", str(tiny_release), "--method", "unet",
+                            "--checkpoint", str(model), "--out", str(tmp_path / "out")])
+    assert status == 2 and "Traceback" not in printed and "config.json" in printed
+
+
+@pytest.mark.parametrize("argv", [
+    ["evaluate", "--method", "no_such_method"],
+    ["predict", "--method", "no_such_method"],
+])
+def test_an_unknown_method_exits_2(argv, tmp_path, tiny_release) -> None:
+    status, printed = _run([*argv, "--data", str(tiny_release), "--out", str(tmp_path / "o")])
+    assert status == 2 and "Traceback" not in printed and "no_such_method" in printed
+    assert not (tmp_path / "o").exists() or list((tmp_path / "o").iterdir()) == []
+
+
+def test_a_broken_run_json_exits_2(tmp_path, tiny_release) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "run.json").write_text("{not json")
+    status, printed = _run(["evaluate", "--data", str(tiny_release), "--method", "all_floor",
+                            "--out", str(out), "--quiet"])
+    assert status == 2 and "Traceback" not in printed and "run.json" in printed
