@@ -212,3 +212,30 @@ def test_a_broken_run_json_exits_2(tmp_path, tiny_release) -> None:
     status, printed = _run(["evaluate", "--data", str(tiny_release), "--method", "all_floor",
                             "--out", str(out), "--quiet"])
     assert status == 2 and "Traceback" not in printed and "run.json" in printed
+
+
+def _bad_results(tmp: Path, kind: str) -> Path:
+    """A results argument (an evaluate output folder) that is missing, an empty file, a
+    folder with a truncated summary.json, or a garbage file."""
+    path = tmp / f"results_{kind}"
+    if kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "garbage":
+        path.write_bytes(np.random.default_rng(2).bytes(300))
+    elif kind == "truncated":
+        path.mkdir()
+        (path / "summary.json").write_text('{"method": "all_floor", "n": ')
+        (path / "per_observation.csv").write_text("obs_id,split\na1,te")
+    return path
+
+
+@pytest.mark.parametrize("kind", ["missing", "empty", "truncated", "garbage"])
+@pytest.mark.parametrize("command", ["report", "compare"])
+def test_a_bad_results_argument_exits_2_naming_it(command, kind, tmp_path) -> None:
+    results = _bad_results(tmp_path, kind)
+    out = tmp_path / "out"
+    argv = (["report", str(results), "--out", str(out)] if command == "report"
+            else ["evaluate", "--compare", str(results), "--out", str(out)])
+    status, printed = _run(argv)
+    assert status == 2 and "Traceback" not in printed and results.name in printed, printed
+    assert not out.exists()
