@@ -227,7 +227,8 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedMo
     state = read_weights(folder, None if expected is None else str(expected))
     modules = family.build_modules()
     try:
-        load_module_state(modules, state, ignore=tuple({key.partition(".")[0] for key in state}))
+        training_only = {key.partition(".")[0] for key in state} - set(modules)
+        load_module_state(modules, state, ignore=tuple(sorted(training_only)))
     except (KeyError, RuntimeError) as error:
         raise FlatLandsDataError(folder / WEIGHTS_FILE, "does not fit the "
                                  f"{metadata['method']} model of {CONFIG_FILE}: "

@@ -388,7 +388,7 @@ def _train(
     val_score: float | None = None
     if resume:
         state = load_training_state(last)
-        load_module_state(modules, read_weights(last, read_config(last).get(CHECKSUM_KEY)))
+        load_module_state(modules, read_weights(last, saved.get(CHECKSUM_KEY)))
         for name, optimizer in optimizers.items():
             optimizer.load_state_dict(state["optimizers"][name])
         for name, scheduler in schedulers.items():
