@@ -21,13 +21,10 @@ def sampler_runs(tmp_path_factory):
     """RUNS/flow_matching/best: a tiny random flow-matching model (32 x 32), a training-run
     folder as `flatlands train` writes one."""
     from flatlands.training.checkpoint import save_model
-    from flatlands.training.objectives.generative import (
-        FlowMatchingConfig,
-        FlowMatchingObjective,
-    )
+    from flatlands.training.objectives.generative import FlowMatchingObjective
 
     torch.manual_seed(0)
-    objective = FlowMatchingObjective(FlowMatchingConfig(
+    objective = FlowMatchingObjective.from_saved(dict(
         base_channels=8, channel_multipliers=(1, 2, 2, 2), blocks_per_level=1, norm_groups=4,
         attention_heads=2, encoder_channels=8))
     modules = objective.build_modules()

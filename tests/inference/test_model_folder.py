@@ -57,3 +57,30 @@ def test_weights_of_another_architecture_are_refused(model_folder, tmp_path) -> 
     (model_folder / CONFIG_FILE).write_text(json.dumps(config))
     with pytest.raises(FlatLandsDataError, match="does not fit"):
         load_model(model_folder)
+
+
+def test_a_sampler_folder_keeps_one_flat_model_object_and_inference_reads_its_network(
+        tmp_path) -> None:
+    from flatlands.inference.generative import DiffusionConfig, DiffusionFamily
+    from flatlands.networks.denoiser import DenoiserUNetConfig
+    from flatlands.training.objectives.generative import DiffusionObjective, GenerativeRecipe
+
+    network = DenoiserUNetConfig(base_channels=8, channel_multipliers=(1, 2, 2, 2), norm_groups=4,
+                                 attention_heads=2, encoder_channels=8, blocks_per_level=1)
+    objective = DiffusionObjective(DiffusionConfig(network, timesteps=500),
+                                   GenerativeRecipe(condition_dropout=0.2, ema_decay=0.5))
+    folder = save_model(tmp_path / "diffusion", objective, objective.build_modules(),
+                        resolution=16)
+    model = json.loads((folder / CONFIG_FILE).read_text())["model"]
+    network_fields = set(json.loads(json.dumps(network.__dict__)))
+    # the format written before recipes were split: network + schedule + recipe, flat
+    assert set(model) == network_fields | {"timesteps", "schedule_offset",
+                                           "condition_dropout", "ema_decay"}
+    assert (model["timesteps"], model["condition_dropout"], model["ema_decay"]) == (500, 0.2, 0.5)
+    loaded = load_model(folder)
+    assert isinstance(loaded.family, DiffusionFamily)
+    assert loaded.family.model_config == DiffusionConfig(network, timesteps=500)
+    assert loaded.family.alpha_bar.shape == (500,)
+    assert set(loaded.modules) == {"generator"}  # the average; "online" is training's
+    again = DiffusionObjective.from_saved(model)
+    assert again.recipe == objective.recipe and again.model_config == objective.model_config

@@ -10,25 +10,20 @@ from flatlands.methods import create_method
 from flatlands.methods.samplers import SamplerMethod, sample_noise
 from flatlands.training.checkpoint import save_model
 from flatlands.training.objectives.generative import (
-    DiffusionConfig,
     DiffusionObjective,
-    FlowMatchingConfig,
     FlowMatchingObjective,
-    FMXAttnConfig,
     FMXAttnObjective,
 )
 
 TINY = dict(base_channels=8, channel_multipliers=(1, 2, 2, 2), blocks_per_level=1,
             norm_groups=4, attention_heads=2, encoder_channels=8)
-RECIPES = {"flow_matching": (FlowMatchingObjective, FlowMatchingConfig),
-           "diffusion": (DiffusionObjective, DiffusionConfig),
-           "fm_xattn": (FMXAttnObjective, FMXAttnConfig)}
+RECIPES = {"flow_matching": FlowMatchingObjective, "diffusion": DiffusionObjective,
+           "fm_xattn": FMXAttnObjective}
 
 
 def _save(tmp_path, name: str):
-    objective_class, config_class = RECIPES[name]
     torch.manual_seed(0)
-    objective = objective_class(config_class(**TINY))
+    objective = RECIPES[name].from_saved(TINY)
     modules = objective.build_modules()
     with torch.no_grad():  # zero-initialised layers would make the network output 0
         for parameter_name, parameter in modules["generator"].named_parameters():

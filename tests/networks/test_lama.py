@@ -50,8 +50,6 @@ def test_paper_preset_is_lamas_ffc_resnet_075() -> None:
     assert (config.base_channels, config.n_downsampling, config.n_blocks) == (64, 3, 9)
     assert config.ratio_global == 0.75 and not config.enable_lfu
     assert (config.in_channels, config.out_channels) == (2, 1)
-    assert (config.reconstruction_weight, config.adversarial_weight,
-            config.feature_matching_weight) == (10.0, 10.0, 250.0)
     net = LamaGenerator(config)
     # stem and the first two downsamplings are local; the last one splits 128 / 384
     assert net.stem.ffc.out_split == (64, 0)

@@ -12,12 +12,13 @@ from torch import nn
 from flatlands.inference.evidence import model_input
 from flatlands.training.objective import masked_mse
 from flatlands.training.objectives.generative import (
+    DenoiserUNetConfig,
     DiffusionConfig,
     DiffusionObjective,
-    FlowMatchingConfig,
     FlowMatchingObjective,
     FMXAttnConfig,
     FMXAttnObjective,
+    GenerativeRecipe,
 )
 
 TINY = dict(base_channels=8, channel_multipliers=(1, 2, 2, 2), blocks_per_level=1,
@@ -42,7 +43,7 @@ def test_masked_mse_is_the_per_observation_mean_on_the_mask():
 
 
 def test_flow_matching_pair_lies_on_the_straight_path_with_velocity_target():
-    objective = FlowMatchingObjective(FlowMatchingConfig(**TINY))
+    objective = FlowMatchingObjective(DenoiserUNetConfig(**TINY))
     clean = torch.where(torch.rand(3, 1, 4, 4) > 0.5, 1.0, -1.0)
     noise = torch.randn_like(clean)
     signal, time, target = objective.training_pair(clean, noise)
@@ -53,7 +54,7 @@ def test_flow_matching_pair_lies_on_the_straight_path_with_velocity_target():
 
 
 def test_diffusion_pair_is_the_forward_process_with_noise_target():
-    objective = DiffusionObjective(DiffusionConfig(**TINY))
+    objective = DiffusionObjective(DiffusionConfig(DenoiserUNetConfig(**TINY)))
     clean = torch.where(torch.rand(5, 1, 4, 4) > 0.5, 1.0, -1.0)
     noise = torch.randn_like(clean)
     signal, time, target = objective.training_pair(clean, noise)
@@ -78,7 +79,8 @@ class Recorder(nn.Module):
 
 
 def test_condition_dropout_zeroes_whole_conditions_at_its_rate():
-    objective = FlowMatchingObjective(FlowMatchingConfig(**TINY, condition_dropout=0.3))
+    objective = FlowMatchingObjective(DenoiserUNetConfig(**TINY),
+                                      GenerativeRecipe(condition_dropout=0.3))
     recorder = Recorder()
     optimizer = torch.optim.AdamW(recorder.parameters())
     batch = _batch(count=64)
@@ -99,7 +101,7 @@ def test_condition_dropout_zeroes_whole_conditions_at_its_rate():
 
 
 def test_sampling_with_the_optimal_denoiser_of_one_example_reproduces_it():
-    objective = DiffusionObjective(DiffusionConfig(**TINY))
+    objective = DiffusionObjective(DiffusionConfig(DenoiserUNetConfig(**TINY)))
     batch = _batch(count=2)
     example = batch["floor"] * 2 - 1
     alpha_bar = objective.alpha_bar
@@ -117,7 +119,7 @@ def test_sampling_with_the_optimal_denoiser_of_one_example_reproduces_it():
 
 
 def test_flow_sampling_follows_the_gaussian_flow_and_ends_on_the_evidence():
-    objective = FlowMatchingObjective(FlowMatchingConfig(**TINY))
+    objective = FlowMatchingObjective(DenoiserUNetConfig(**TINY))
     batch = _batch(count=2)
     mean, std = 0.4, 0.5
 
@@ -134,13 +136,11 @@ def test_flow_sampling_follows_the_gaussian_flow_and_ends_on_the_evidence():
     assert torch.equal(signal[~free], (batch["observed_floor"] * 2 - 1)[~free])
 
 
-@pytest.mark.parametrize("objective_class,config_class", [
-    (FlowMatchingObjective, FlowMatchingConfig), (DiffusionObjective, DiffusionConfig),
-    (FMXAttnObjective, FMXAttnConfig)])
-def test_training_lowers_the_loss_and_validation_prediction_is_deterministic(
-        objective_class, config_class):
+@pytest.mark.parametrize("objective_class", [
+    FlowMatchingObjective, DiffusionObjective, FMXAttnObjective])
+def test_training_lowers_the_loss_and_validation_prediction_is_deterministic(objective_class):
     torch.manual_seed(0)
-    objective = objective_class(config_class(**TINY))
+    objective = objective_class.from_saved(TINY)
     generator = objective.build_modules()["generator"]
     optimizer = torch.optim.AdamW(generator.parameters(), lr=3e-3)
     batch = _batch(count=8)
@@ -167,21 +167,22 @@ def test_training_lowers_the_loss_and_validation_prediction_is_deterministic(
 def test_xattn_config_turns_the_encoder_and_cross_attention_on():
     config = FMXAttnConfig.cpu()
     assert config.condition_encoder and config.cross_attention
-    assert not FlowMatchingConfig.cpu().condition_encoder
+    assert not DenoiserUNetConfig.cpu().condition_encoder
     ablated = FMXAttnConfig.cpu(cross_attention=False)
     assert ablated.condition_encoder and not ablated.cross_attention
     assert DiffusionConfig.paper().timesteps == 1000
     paper = FMXAttnConfig.paper()  # levels 256, 128, 64, 32: cross-attention at 64 and 32
     assert [256 // 2**level for level in paper.cross_attention_levels] == [64, 32]
     with pytest.raises(ValueError, match="condition_dropout"):
-        FlowMatchingConfig(condition_dropout=1.0)
+        GenerativeRecipe(condition_dropout=1.0)
 
 
 def test_ema_is_the_sampling_network_and_follows_the_warmed_up_average(tmp_path):
-    assert FlowMatchingConfig().ema_decay == 0.0  # old run configs load without an average
-    assert FlowMatchingConfig.cpu().ema_decay == 0.999 == DiffusionConfig.paper().ema_decay
+    assert GenerativeRecipe().ema_decay == 0.0  # old run configs load without an average
+    assert GenerativeRecipe.cpu().ema_decay == 0.999 == GenerativeRecipe.paper().ema_decay
+    assert FlowMatchingObjective.from_saved(TINY).recipe.ema_decay == 0.0
     torch.manual_seed(0)
-    objective = FlowMatchingObjective(FlowMatchingConfig(**TINY, ema_decay=0.5))
+    objective = FlowMatchingObjective(DenoiserUNetConfig(**TINY), GenerativeRecipe(ema_decay=0.5))
     modules = objective.build_modules()
     average, online = modules["generator"], modules["online"]
     assert objective.optimizer_modules() == {"generator": ["online"]}

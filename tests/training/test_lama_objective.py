@@ -12,6 +12,7 @@ from flatlands.networks.lama import LamaConfig
 from flatlands.training.objective import get_objective, masked_l1
 from flatlands.training.objectives.lama import (
     LamaObjective,
+    LamaRecipe,
     composite,
     feature_matching_loss,
     hinge_discriminator_loss,
@@ -124,10 +125,10 @@ def test_losses_ignore_target_cells_outside_m_eval() -> None:
 )
 def test_generator_total_is_the_configured_weighted_sum(rec: float, adv: float, fm: float) -> None:
     torch.manual_seed(0)
-    config = tiny_config(
+    recipe = LamaRecipe(
         reconstruction_weight=rec, adversarial_weight=adv, feature_matching_weight=fm
     )
-    objective = LamaObjective(config)
+    objective = LamaObjective(tiny_config(), recipe)
     modules = objective.build_modules()
     batch = fixed_batch()
     terms = objective.generator_losses(modules["generator"], modules["discriminator"], batch)
@@ -186,4 +187,22 @@ def test_discriminator_learning_rate_scale_reaches_its_optimizer():
     optimizers, _ = build_optimizers(objective, objective.build_modules(), config)
     assert optimizers["generator"].param_groups[0]["lr"] == pytest.approx(1e-3)
     assert optimizers["discriminator"].param_groups[0]["lr"] == pytest.approx(1e-4)
-    assert LamaConfig.paper().discriminator_lr_scale == 1.0  # the paper's shared schedule
+    assert objective.recipe.discriminator_lr_scale == 0.1
+    assert LamaObjective.preset_recipe("paper").discriminator_lr_scale == 1.0  # shared schedule
+
+
+def test_the_recipe_holds_the_papers_loss_weights_apart_from_the_network():
+    recipe = LamaObjective.preset_recipe("paper")
+    assert (recipe.reconstruction_weight, recipe.adversarial_weight,
+            recipe.feature_matching_weight) == (10.0, 10.0, 250.0)
+    assert LamaObjective.preset_recipe("cpu") == recipe  # the cpu preset only shrinks widths
+    with pytest.raises(ValueError, match="adversarial_weight"):
+        LamaRecipe(adversarial_weight=-1.0)
+    with pytest.raises(TypeError, match="LamaRecipe"):
+        LamaObjective(tiny_config(), {"adversarial_weight": 1.0})
+    saved = LamaObjective(tiny_config(), LamaRecipe(feature_matching_weight=3.0)).saved_model()
+    assert saved["feature_matching_weight"] == 3.0 and saved["base_channels"] == 8
+    again = LamaObjective.from_saved(saved)  # one flat object, split back into both parts
+    assert again.model_config == tiny_config() and again.recipe.feature_matching_weight == 3.0
+    with pytest.raises(ValueError, match=r"neither LamaConfig nor LamaRecipe .*'typo'"):
+        LamaObjective.from_saved({**saved, "typo": 1})

@@ -53,7 +53,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="write RUN/last every N steps")
     parser.add_argument("--workers", type=COUNT, default=None, help="DataLoader workers")
     parser.add_argument("--model", action="append", default=[], metavar="NAME=VALUE",
-                        help="override a model config field, e.g. discriminator_lr_scale=0.1 "
+                        help="override a network or training-recipe field, e.g. "
+                        "discriminator_lr_scale=0.1 "
                         "(value read as JSON, else as a string; repeatable)")
     parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: auto)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

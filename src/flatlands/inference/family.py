@@ -19,6 +19,7 @@ import importlib
 import json
 import typing
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 from torch import Tensor, nn
@@ -126,7 +127,29 @@ def _field_wants_tuple(annotation: Any) -> bool:
     return any(_field_wants_tuple(arg) for arg in typing.get_args(annotation))
 
 
-def model_config_from_dict(config_class: type, values: dict[str, Any]) -> Any:
+def model_field_names(config_class: type) -> frozenset[str]:
+    """The keys of ``config_class``'s saved dict: its ``field_names()`` classmethod (a
+    composed config saved flat) or its dataclass fields."""
+    if hasattr(config_class, "field_names"):
+        return frozenset(config_class.field_names())
+    return frozenset(item.name for item in dataclasses.fields(config_class))
+
+
+def split_model_fields(config_class: type, values: Mapping[str, Any]
+                       ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``values`` split into the fields of ``config_class`` and the rest.
+
+    A saved ``model`` object holds the network's fields and, from training, the recipe's
+    (loss weights, condition dropout, weight averaging); inference builds the family from
+    the first part and leaves the rest to the recipe.
+    """
+    names = model_field_names(config_class)
+    own = {key: value for key, value in values.items() if key in names}
+    rest = {key: value for key, value in values.items() if key not in names}
+    return own, rest
+
+
+def model_config_from_dict(config_class: type, values: Mapping[str, Any]) -> Any:
     """Rebuild a model config dataclass from :func:`model_config_to_dict` output.
 
     Lists are turned back into tuples for fields annotated as tuples (JSON has no tuples).

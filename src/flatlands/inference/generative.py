@@ -5,23 +5,30 @@ with the solver of its family (DDIM for diffusion, Heun for flow matching), the 
 guided by classifier-free guidance ``(1 + s) f(c) - s f(null)`` (s = 2) and the observed
 cells clamped to the evidence after every step or solver stage
 (:mod:`flatlands.sampling.clamping`); the composition is :meth:`SamplerFamily.sample`.
-The training recipes (paths, losses, weight averaging) are in
-:mod:`flatlands.training.objectives.generative`.
+A sampler's model config is its network's (:class:`DenoiserUNetConfig`,
+:class:`FMXAttnConfig`) or, for diffusion, the network and its noise schedule
+(:class:`DiffusionConfig`). The training recipes (paths, losses, condition dropout, weight
+averaging) are in :mod:`flatlands.training.objectives.generative`.
 """
 
 from __future__ import annotations
 
 from abc import abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import ClassVar
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
 
 import torch
 from torch import Tensor, nn
 
 from flatlands.inference.evidence import model_input
-from flatlands.inference.family import ModelFamily, register_family
-from flatlands.networks.denoiser import DenoiserUNet, DenoiserUNetConfig
+from flatlands.inference.family import (
+    ModelFamily,
+    model_config_from_dict,
+    model_config_to_dict,
+    register_family,
+)
+from flatlands.networks.denoiser import DenoiserUNet, DenoiserUNetConfig, FMXAttnConfig
 from flatlands.sampling import (
     CosineSchedule,
     EvidenceClamp,
@@ -37,55 +44,63 @@ VALIDATION_NOISE_SEED = 0
 """Validation draws its single sample from this fixed noise, so scores compare across steps."""
 
 
-EMA_DECAY = 0.999
-"""Decay of the weights' exponential moving average in the presets."""
+SCHEDULE_FIELDS: tuple[str, ...] = ("timesteps", "schedule_offset")
+"""The keys under which a diffusion model's schedule is saved beside its network's fields."""
 
 
 @dataclass(frozen=True)
-class FlowMatchingConfig(DenoiserUNetConfig):
-    """The network config plus the recipe's ``condition_dropout`` (p of a zeroed condition)
-    and ``ema_decay``: > 0 keeps an exponential moving average of the weights, which is the
-    network that validates, is saved as ``generator`` and samples (0 = none; the presets use
-    :data:`EMA_DECAY`)."""
+class DiffusionConfig:
+    """A diffusion model: its denoiser network and the DDPM noise schedule it learned, both
+    needed to sample. Saved flat (the network's fields, ``timesteps``, ``schedule_offset``).
 
-    condition_dropout: float = 0.1
-    ema_decay: float = 0.0
+    Attributes:
+        network: the denoiser's architecture.
+        timesteps: T of the cosine schedule (1000 in the paper).
+        schedule_offset: the cosine schedule's s (0.008).
+    """
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not 0.0 <= self.condition_dropout < 1.0:
-            raise ValueError(f"condition_dropout must be in [0, 1), got {self.condition_dropout}")
-        if not 0.0 <= self.ema_decay < 1.0:
-            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
-
-    @classmethod
-    def paper(cls, **overrides):
-        return super().paper(**{"ema_decay": EMA_DECAY, **overrides})
-
-    @classmethod
-    def cpu(cls, **overrides):
-        return super().cpu(**{"ema_decay": EMA_DECAY, **overrides})
-
-
-@dataclass(frozen=True)
-class DiffusionConfig(FlowMatchingConfig):
-    """Adds the DDPM schedule: ``timesteps`` T and the cosine ``schedule_offset`` s."""
-
+    network: DenoiserUNetConfig = field(default_factory=DenoiserUNetConfig)
     timesteps: int = 1000
     schedule_offset: float = 0.008
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.network, DenoiserUNetConfig):
+            raise TypeError(f"network must be a DenoiserUNetConfig, got "
+                            f"{type(self.network).__name__}")
+        if self.timesteps < 1:
+            raise ValueError(f"timesteps (T) must be >= 1, got {self.timesteps}")
 
     @property
     def schedule(self) -> CosineSchedule:
         return CosineSchedule(self.timesteps, self.schedule_offset)
 
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return (*(item.name for item in fields(DenoiserUNetConfig)), *SCHEDULE_FIELDS)
 
-@dataclass(frozen=True)
-class FMXAttnConfig(FlowMatchingConfig):
-    """Flow Matching with the condition encoder and cross-attention on by default
-    (``cross_attention=False`` is the ablation that keeps the encoder)."""
+    def to_dict(self) -> dict[str, Any]:
+        network = model_config_to_dict(self.network)
+        return {**network, "timesteps": self.timesteps, "schedule_offset": self.schedule_offset}
 
-    condition_encoder: bool = True
-    cross_attention: bool = True
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> DiffusionConfig:
+        schedule = {key: values.pop(key) for key in SCHEDULE_FIELDS if key in values}
+        return cls(model_config_from_dict(DenoiserUNetConfig, values), **schedule)
+
+    @classmethod
+    def _preset(cls, preset: str, overrides: dict[str, Any]) -> DiffusionConfig:
+        schedule = {key: overrides.pop(key) for key in SCHEDULE_FIELDS if key in overrides}
+        return cls(getattr(DenoiserUNetConfig, preset)(**overrides), **schedule)
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> DiffusionConfig:
+        """The paper's denoiser with T = 1000, s = 0.008."""
+        return cls._preset("paper", overrides)
+
+    @classmethod
+    def cpu(cls, **overrides: Any) -> DiffusionConfig:
+        """The cpu denoiser with the paper's schedule."""
+        return cls._preset("cpu", overrides)
 
 
 SignalFunction = Callable[[Tensor, Tensor], Tensor]
@@ -102,7 +117,7 @@ class SamplerFamily(ModelFamily):
         evaluations_per_step: solver function evaluations per step (NFE = this x steps).
     """
 
-    config_class: ClassVar[type] = FlowMatchingConfig
+    config_class: ClassVar[type] = DenoiserUNetConfig
     default_steps: ClassVar[int] = 50
     default_guidance: ClassVar[float] = 2.0
     validation_steps: ClassVar[int] = 10
@@ -174,9 +189,14 @@ class SamplerFamily(ModelFamily):
                              steps=self.validation_steps)
         return floor_probability(signal)
 
+    @property
+    def network_config(self) -> DenoiserUNetConfig:
+        """The denoiser's architecture (the model config itself, or diffusion's network)."""
+        return self.model_config
+
     def build_modules(self) -> dict[str, nn.Module]:
         """``generator``: the network that samples (with EMA, the average's weights)."""
-        return {"generator": DenoiserUNet(self.model_config)}
+        return {"generator": DenoiserUNet(self.network_config)}
 
 
 class HeunSamplerFamily(SamplerFamily):
@@ -194,7 +214,7 @@ class FlowMatchingFamily(HeunSamplerFamily):
     """Flow Matching: concatenated condition, Heun 50 steps, s = 2."""
 
     name: ClassVar[str] = "flow_matching"
-    config_class: ClassVar[type] = FlowMatchingConfig
+    config_class: ClassVar[type] = DenoiserUNetConfig
     default_steps: ClassVar[int] = 50
 
 
@@ -219,6 +239,10 @@ class DiffusionFamily(SamplerFamily):
     def __init__(self, model_config: DiffusionConfig) -> None:
         super().__init__(model_config)
         self.alpha_bar = model_config.schedule.alpha_bar()
+
+    @property
+    def network_config(self) -> DenoiserUNetConfig:
+        return self.model_config.network
 
     def solve(self, function: SignalFunction, noise: Tensor, steps: int,
               clamp: EvidenceClamp | None) -> Tensor:

@@ -34,7 +34,12 @@ from torch import nn
 
 from flatlands.errors import FlatLandsDataError
 from flatlands.files import recover_folder
-from flatlands.inference.family import ModelFamily, get_family, model_config_from_dict
+from flatlands.inference.family import (
+    ModelFamily,
+    get_family,
+    model_config_from_dict,
+    split_model_fields,
+)
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
@@ -197,8 +202,10 @@ def build_family(metadata: Mapping[str, Any], where: str | Path) -> ModelFamily:
     if not isinstance(model, dict) or not isinstance(resolution, int) or resolution < 1:
         raise FlatLandsDataError(where, "needs a 'model' object and a positive integer "
                                  "'resolution'")
+    # the other fields are the training recipe's (loss weights, EMA, ...): not read here
+    network, _recipe = split_model_fields(family_class.config_class, model)
     try:
-        return family_class(model_config_from_dict(family_class.config_class, model))
+        return family_class(model_config_from_dict(family_class.config_class, network))
     except (TypeError, ValueError) as error:
         raise FlatLandsDataError(where, f"bad {method} model config: {error}") from error
 

@@ -132,6 +132,16 @@ class DenoiserUNetConfig:
         return cls(**values)
 
 
+
+@dataclass(frozen=True)
+class FMXAttnConfig(DenoiserUNetConfig):
+    """The FM+XAttn network: the denoiser with the condition encoder and cross-attention on
+    by default (``cross_attention=False`` is the paper's ablation that keeps the encoder)."""
+
+    condition_encoder: bool = True
+    cross_attention: bool = True
+
+
 def timestep_embedding(time: Tensor, channels: int) -> Tensor:
     """Sinusoidal code of ``TIME_SCALE * time``: float ``(N,)`` -> ``(N, channels)``
     (cosines then sines, frequencies from 1 to 1/10000)."""

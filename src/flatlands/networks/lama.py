@@ -17,8 +17,9 @@ network returns *logits*: LaMa's final sigmoid is applied by the objective
 (:mod:`flatlands.training.objectives.lama`) for its L1 loss, the discriminator and
 prediction, so the network's output layer matches the other backbones'.
 
-The training-side configuration (discriminator size, loss weights) lives in the same
-:class:`LamaConfig`, so the saved ``config.json`` records how the model was trained.
+:class:`LamaConfig` holds both networks' architecture (the generator's and the PatchGAN
+discriminator's); the loss weights are the training recipe's
+(:class:`flatlands.training.objectives.lama.LamaRecipe`).
 """
 
 from __future__ import annotations
@@ -37,8 +38,8 @@ from flatlands.networks.ffc import FFC_BN_ACT, FeaturePair, FFCResnetBlock, conc
 
 @dataclass(frozen=True)
 class LamaConfig:
-    """Constructor arguments of :class:`LamaGenerator` and of LaMa's training objective
-    (saved as the model's ``config.json``).
+    """Constructor arguments of :class:`LamaGenerator` and of its PatchGAN discriminator
+    (saved in the model's ``config.json``).
 
     Attributes:
         in_channels: generator input channels (2: F_obs and U).
@@ -56,10 +57,6 @@ class LamaConfig:
             once per step, as without checkpointing).
         discriminator_channels: PatchGAN discriminator ``ndf``.
         discriminator_layers: PatchGAN discriminator ``n_layers``.
-        reconstruction_weight: lambda_rec, weight of the masked L1 loss on M_eval.
-        adversarial_weight: lambda_adv, weight of the hinge generator loss.
-        feature_matching_weight: lambda_fm, weight of discriminator feature matching.
-        discriminator_lr_scale: discriminator learning rate as a multiple of the generator's.
     """
 
     in_channels: int = 2
@@ -73,10 +70,6 @@ class LamaConfig:
     gradient_checkpointing: bool = False
     discriminator_channels: int = 64
     discriminator_layers: int = 4
-    reconstruction_weight: float = 10.0
-    adversarial_weight: float = 10.0
-    feature_matching_weight: float = 250.0
-    discriminator_lr_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.in_channels < 1 or self.out_channels < 1:
@@ -88,20 +81,16 @@ class LamaConfig:
             )
         if not 0.0 <= self.ratio_global <= 1.0:
             raise ValueError(f"ratio_global must lie in [0, 1], got {self.ratio_global}")
-        for name in ("reconstruction_weight", "adversarial_weight", "feature_matching_weight"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
     @classmethod
     def paper(cls) -> LamaConfig:
         """LaMa's ``ffc_resnet_075`` generator (ngf 64, 3 downsamplings, 9 blocks, ratio
-        0.75, no LFU), its pix2pixHD discriminator (ndf 64, 4 layers), and the paper's loss
-        weights 10 / 10 / 250 (perceptual losses disabled)."""
+        0.75, no LFU) and its pix2pixHD discriminator (ndf 64, 4 layers)."""
         return cls()
 
     @classmethod
     def cpu(cls) -> LamaConfig:
-        """Same topology and losses at a quarter of the widths and 3 ResNet blocks."""
+        """Same topology at a quarter of the widths and 3 ResNet blocks."""
         return cls(base_channels=16, n_blocks=3, discriminator_channels=16)
 
     @property

@@ -18,7 +18,6 @@ from torch import nn
 
 from flatlands.errors import FlatLandsDataError
 from flatlands.files import json_text, write_folder_atomic
-from flatlands.inference.family import model_config_to_dict
 from flatlands.inference.model_folder import (
     CHECKSUM_KEY,
     CONFIG_FILE,
@@ -59,7 +58,7 @@ def save_model(
     config: dict[str, Any] = {
         "format": FORMAT,
         "method": objective.name,
-        "model": model_config_to_dict(objective.model_config),
+        "model": objective.saved_model(),
         "resolution": int(resolution),
         "train": None if train_config is None else train_config.to_dict(),
     }

@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from flatlands.grid import GRID_SIZE, pool_factor
-from flatlands.inference.family import model_config_to_dict
 
 GRADIENT_CHECKPOINTING_FIELDS: tuple[str, ...] = ("gradient_checkpointing", "grad_checkpointing")
 """Model-config field names through which :attr:`TrainConfig.grad_checkpointing` is passed."""
@@ -99,7 +98,7 @@ class TrainConfig:
             method=method, resolution=GRID_SIZE, batch_size=64, steps=300_000,
             val_every=5_000, val_batches=None, log_every=100, checkpoint_every=5_000,
             grad_checkpointing=True, num_workers=8,
-            model=model_config_to_dict(objective.config_class.paper()),
+            model=objective.preset_model("paper"),
         )
         values.update(overrides)
         return cls(**values)
@@ -114,7 +113,7 @@ class TrainConfig:
             method=method, resolution=64, batch_size=16, steps=3_000,
             val_every=250, val_batches=16, log_every=10, checkpoint_every=250,
             grad_checkpointing=False, num_workers=1,
-            model=model_config_to_dict(objective.config_class.cpu()),
+            model=objective.preset_model("cpu"),
         )
         values.update(overrides)
         return cls(**values)

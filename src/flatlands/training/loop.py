@@ -14,7 +14,6 @@ every rank's python / NumPy / torch RNG states. Rerunning :func:`train` with the
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -39,7 +38,7 @@ from flatlands.errors import FlatLandsDataError
 from flatlands.files import recover_folder
 from flatlands.grid import GRID_SIZE
 from flatlands.inference.evidence import pool_evidence, pool_targets
-from flatlands.inference.family import model_config_from_dict
+from flatlands.inference.family import model_field_names
 from flatlands.inference.model_folder import (
     CHECKSUM_KEY,
     CONFIG_FILE,
@@ -207,19 +206,20 @@ def checkpoint_due(done: int, steps: int, every: int) -> bool:
 
 
 def build_objective(config: TrainConfig) -> Objective:
-    """The objective of ``config.method`` with ``config.model`` (and the gradient
-    checkpointing flag where the model config has a field for it)."""
+    """The objective of ``config.method`` with ``config.model`` (the model config's and the
+    recipe's fields, flat) and the gradient checkpointing flag where the model config has a
+    field for it."""
     objective_class = get_objective(config.method)
-    model_config = model_config_from_dict(objective_class.config_class, config.model)
-    names = {item.name for item in dataclasses.fields(model_config)}
+    objective = objective_class.from_saved(config.model)
+    names = model_field_names(objective_class.config_class)
     flag_fields = [name for name in GRADIENT_CHECKPOINTING_FIELDS if name in names]
     if flag_fields:
-        model_config = dataclasses.replace(
-            model_config, **{name: config.grad_checkpointing for name in flag_fields})
+        flagged = {**config.model, **{name: config.grad_checkpointing for name in flag_fields}}
+        objective = objective_class.from_saved(flagged)
     elif config.grad_checkpointing:
         warnings.warn(f"{config.method}: the model config has no gradient checkpointing "
                       f"field; training without it", stacklevel=2)
-    return objective_class(model_config)
+    return objective
 
 
 def build_optimizers(

@@ -10,11 +10,18 @@ Loss normalisation (:func:`masked_bce`, :func:`masked_l1`): the mean over an obs
 M_eval cells, then the mean over the observations of the batch whose M_eval is not empty
 (an empty one contributes 0 and is not counted). With equal per-rank batches, DDP's
 gradient averaging then equals single-process training on the global batch.
+
+An objective has two configs: the family's model config (the networks, and what inference
+needs), and its training recipe (:attr:`Objective.recipe_class`: loss weights, condition
+dropout, weight averaging), which only training reads. The saved ``model`` object of a
+``config.json`` holds the fields of both, flat (:meth:`Objective.saved_model`,
+:meth:`Objective.from_saved`).
 """
 
 from __future__ import annotations
 
 from abc import abstractmethod
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import torch
@@ -22,7 +29,13 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.optim import Optimizer
 
-from flatlands.inference.family import ModelFamily, register_family
+from flatlands.inference.family import (
+    ModelFamily,
+    model_config_from_dict,
+    model_config_to_dict,
+    register_family,
+    split_model_fields,
+)
 
 _OBJECTIVES: dict[str, type[Objective]] = {}
 
@@ -35,11 +48,70 @@ class Objective(ModelFamily):
     Class attributes:
         name: method name (``"unet"``, ``"pconv_unet"``, ``"lama"``).
         config_class: the model config dataclass; presets via its ``paper()`` / ``cpu()``
-            classmethods. Its fields are the saved model config.
+            classmethods.
+        recipe_class: the training recipe dataclass (None: the objective has no options);
+            presets via its ``paper()`` / ``cpu()`` classmethods where it has them, else its
+            defaults.
+
+    Args:
+        model_config: an instance of ``config_class``.
+        recipe: an instance of ``recipe_class`` (default: its defaults).
     """
+
+    recipe_class: ClassVar[type | None] = None
 
     find_unused_parameters: ClassVar[bool] = False
     """Passed to DDP: set it when some trainable parameters get no gradient in a step."""
+
+    def __init__(self, model_config: Any, recipe: Any = None) -> None:
+        super().__init__(model_config)
+        if self.recipe_class is None:
+            if recipe is not None:
+                raise TypeError(f"{type(self).__name__} takes no training recipe")
+        elif recipe is None:
+            recipe = self.recipe_class()
+        elif not isinstance(recipe, self.recipe_class):
+            raise TypeError(f"{type(self).__name__} expects a {self.recipe_class.__name__}, "
+                            f"got {type(recipe).__name__}")
+        self.recipe = recipe
+
+    @classmethod
+    def preset_recipe(cls, preset: str) -> Any:
+        """The recipe of preset ``paper`` or ``cpu`` (None without a recipe class)."""
+        if cls.recipe_class is None:
+            return None
+        make = getattr(cls.recipe_class, preset, None)
+        return cls.recipe_class() if make is None else make()
+
+    @classmethod
+    def preset_model(cls, preset: str) -> dict[str, Any]:
+        """The flat saved ``model`` object of preset ``paper`` or ``cpu``."""
+        return _flat(getattr(cls.config_class, preset)(), cls.preset_recipe(preset))
+
+    def saved_model(self) -> dict[str, Any]:
+        """The flat ``model`` object saved in ``config.json``: the model config's fields,
+        then the recipe's."""
+        return _flat(self.model_config, self.recipe)
+
+    @classmethod
+    def from_saved(cls, values: Mapping[str, Any]) -> Objective:
+        """The objective of a flat ``model`` object (:meth:`saved_model`); recipe fields it
+        lacks take their defaults (folders saved before a field existed).
+
+        Raises:
+            ValueError: a field of neither config, or a value a config rejects.
+        """
+        model, rest = split_model_fields(cls.config_class, values)
+        recipe_values, unknown = ({}, rest) if cls.recipe_class is None else \
+            split_model_fields(cls.recipe_class, rest)
+        if unknown:
+            owners = " nor ".join(item.__name__ for item in (cls.config_class, cls.recipe_class)
+                                  if item is not None)
+            raise ValueError(f"{'neither ' if cls.recipe_class else ''}{owners} has fields "
+                             f"{sorted(unknown)}")
+        recipe = None if cls.recipe_class is None else \
+            model_config_from_dict(cls.recipe_class, recipe_values)
+        return cls(model_config_from_dict(cls.config_class, model), recipe)
 
 
     def optimizer_modules(self) -> dict[str, list[str]]:
@@ -69,6 +141,13 @@ class Objective(ModelFamily):
             logged scalars; must include ``"loss"``.
         """
 
+
+
+def _flat(model_config: Any, recipe: Any) -> dict[str, Any]:
+    values = model_config_to_dict(model_config)
+    if recipe is not None:
+        values.update(model_config_to_dict(recipe))
+    return values
 
 
 def register_objective(cls: type[Objective]) -> type[Objective]:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 from abc import abstractmethod
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
@@ -29,48 +30,80 @@ from torch.optim import Optimizer
 
 from flatlands.inference.evidence import model_input
 from flatlands.inference.generative import (
-    EMA_DECAY,
     VALIDATION_NOISE_SEED,
     DiffusionConfig,
     DiffusionFamily,
-    FlowMatchingConfig,
     FlowMatchingFamily,
-    FMXAttnConfig,
     FMXAttnFamily,
     SamplerFamily,
 )
-from flatlands.networks.denoiser import DenoiserUNet
+from flatlands.networks.denoiser import DenoiserUNet, DenoiserUNetConfig, FMXAttnConfig
 from flatlands.sampling import to_signal
 from flatlands.training.objective import Objective, masked_mse, register_objective
 
 __all__ = [
-    "EMA_DECAY", "VALIDATION_NOISE_SEED", "DiffusionConfig", "DiffusionObjective",
-    "FMXAttnConfig", "FMXAttnObjective", "FlowMatchingConfig", "FlowMatchingObjective",
-    "GenerativeObjective", "SamplerFamily",
+    "EMA_DECAY", "VALIDATION_NOISE_SEED", "DenoiserUNetConfig", "DiffusionConfig",
+    "DiffusionObjective", "FMXAttnConfig", "FMXAttnObjective", "FlowMatchingObjective",
+    "GenerativeObjective", "GenerativeRecipe", "SamplerFamily",
 ]
+
+EMA_DECAY = 0.999
+"""Decay of the weights' exponential moving average in the presets."""
+
+
+@dataclass(frozen=True)
+class GenerativeRecipe:
+    """The samplers' training options.
+
+    Attributes:
+        condition_dropout: probability that an observation's condition is zeroed (trains
+            the null model of classifier-free guidance; 0.1 in the paper).
+        ema_decay: > 0 keeps an exponential moving average of the weights, which is the
+            network that validates, is saved as ``generator`` and samples (0 = none, what
+            folders saved without the field get; the presets use :data:`EMA_DECAY`).
+    """
+
+    condition_dropout: float = 0.1
+    ema_decay: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.condition_dropout < 1.0:
+            raise ValueError(f"condition_dropout must be in [0, 1), got {self.condition_dropout}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
+
+    @classmethod
+    def paper(cls) -> GenerativeRecipe:
+        return cls(ema_decay=EMA_DECAY)
+
+    @classmethod
+    def cpu(cls) -> GenerativeRecipe:
+        return cls(ema_decay=EMA_DECAY)
 
 
 class GenerativeObjective(Objective):
     """Shared training recipe of the samplers (mixed into a :class:`SamplerFamily`, which
     gives the network, the solver and sampling); subclasses give the path."""
 
+    recipe_class = GenerativeRecipe
+    recipe: GenerativeRecipe
 
     def build_modules(self) -> dict[str, nn.Module]:
         """``generator`` (the network that samples); with EMA also ``online`` (the trained
         weights), the generator then being their moving average (no gradients)."""
-        network = DenoiserUNet(self.model_config)
-        if not self.model_config.ema_decay:
+        network = DenoiserUNet(self.network_config)
+        if not self.recipe.ema_decay:
             return {"generator": network}
         average = copy.deepcopy(network).requires_grad_(False)
         return {"generator": average, "online": network}
 
     def optimizer_modules(self) -> dict[str, list[str]]:
-        return {"generator": ["online" if self.model_config.ema_decay else "generator"]}
+        return {"generator": ["online" if self.recipe.ema_decay else "generator"]}
 
     def ema_decay_at(self, step: int) -> float:
         """The EMA decay after optimisation step ``step`` (0-based), warmed up as
         ``min(decay, (1 + step) / (10 + step))`` so early averages forget the initialisation."""
-        return min(self.model_config.ema_decay, (1 + step) / (10 + step))
+        return min(self.recipe.ema_decay, (1 + step) / (10 + step))
 
     @torch.no_grad()
     def update_average(self, average: nn.Module, online: nn.Module, step: int) -> None:
@@ -108,7 +141,7 @@ class GenerativeObjective(Objective):
 
         Returns ``{"loss": masked MSE before the step}``.
         """
-        ema = bool(self.model_config.ema_decay)
+        ema = bool(self.recipe.ema_decay)
         trained = modules["online"] if ema else modules["generator"]
         optimizer = optimizers["generator"]
         loss = self.loss(trained, batch)
@@ -124,7 +157,7 @@ class GenerativeObjective(Objective):
         dropout, noise and times from the global torch RNG)."""
         condition = model_input(batch["observed_floor"], batch["unobserved"])
         keep = torch.rand(condition.shape[0], device=condition.device)
-        keep = (keep >= self.model_config.condition_dropout).to(condition.dtype)
+        keep = (keep >= self.recipe.condition_dropout).to(condition.dtype)
         condition = condition * keep[:, None, None, None]
         clean = to_signal(batch["floor"])
         signal, time, target = self.training_pair(clean, torch.randn_like(clean))

@@ -1,6 +1,6 @@
 """LaMa's training objective as the paper adapts it to binary floor completion: ``lama``.
 
-Generator loss (weights from :class:`~flatlands.networks.lama.LamaConfig`, paper 10 / 10 / 250)::
+Generator loss (weights from :class:`LamaRecipe`, paper 10 / 10 / 250)::
 
     L_G = lambda_rec * L1_Meval(sigmoid(logits), F*)        masked L1 (shared masked_l1)
         + lambda_adv * (-mean D(fake))                       hinge generator loss
@@ -37,6 +37,8 @@ same batch; the discriminator step judges the prediction made before the generat
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -47,6 +49,30 @@ from flatlands.inference.evidence import model_input
 from flatlands.networks.discriminator import NLayerDiscriminator
 from flatlands.networks.lama import LamaConfig, LamaGenerator
 from flatlands.training.objective import Objective, masked_l1, register_objective
+
+
+@dataclass(frozen=True)
+class LamaRecipe:
+    """LaMa's training options (the paper's values are the defaults).
+
+    Attributes:
+        reconstruction_weight: lambda_rec, weight of the masked L1 loss on M_eval.
+        adversarial_weight: lambda_adv, weight of the hinge generator loss.
+        feature_matching_weight: lambda_fm, weight of discriminator feature matching.
+        discriminator_lr_scale: discriminator learning rate as a multiple of the generator's
+            (1 in the paper's shared schedule; LaMa's own recipe uses 0.1).
+    """
+
+    reconstruction_weight: float = 10.0
+    adversarial_weight: float = 10.0
+    feature_matching_weight: float = 250.0
+    discriminator_lr_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("reconstruction_weight", "adversarial_weight", "feature_matching_weight",
+                     "discriminator_lr_scale"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
 
 def hinge_generator_loss(fake_logits: Tensor) -> Tensor:
@@ -90,6 +116,9 @@ class LamaObjective(Objective, LamaFamily):
     (:class:`NLayerDiscriminator` on 1-channel floor maps); one optimizer each.
     """
 
+    recipe_class = LamaRecipe
+    recipe: LamaRecipe
+
     def build_modules(self) -> dict[str, nn.Module]:
         config: LamaConfig = self.model_config
         return {
@@ -103,7 +132,7 @@ class LamaObjective(Objective, LamaFamily):
     def optimizer_options(self) -> dict[str, dict[str, float]]:
         """The discriminator's learning rate is ``discriminator_lr_scale`` times the
         generator's (1 in the paper's shared schedule; LaMa's own recipe uses 0.1)."""
-        return {"discriminator": {"lr_scale": self.model_config.discriminator_lr_scale}}
+        return {"discriminator": {"lr_scale": self.recipe.discriminator_lr_scale}}
 
     def generator_losses(
         self, generator: nn.Module, discriminator: nn.Module, batch: dict[str, Tensor]
@@ -115,7 +144,7 @@ class LamaObjective(Objective, LamaFamily):
             terms), and the tensors ``"real"`` and ``"fake"`` the discriminator judged
             (``fake`` still attached to the generator's graph).
         """
-        config: LamaConfig = self.model_config
+        recipe = self.recipe
         observed_floor, eval_mask = batch["observed_floor"], batch["eval_mask"]
         logits = generator(model_input(observed_floor, batch["unobserved"]))
         probability = torch.sigmoid(logits)
@@ -128,9 +157,9 @@ class LamaObjective(Objective, LamaFamily):
         adv_g = hinge_generator_loss(fake_logits)
         fm = feature_matching_loss(fake_features, real_features)
         loss = (
-            config.reconstruction_weight * l1
-            + config.adversarial_weight * adv_g
-            + config.feature_matching_weight * fm
+            recipe.reconstruction_weight * l1
+            + recipe.adversarial_weight * adv_g
+            + recipe.feature_matching_weight * fm
         )
         return {"loss": loss, "l1": l1, "adv_g": adv_g, "fm": fm, "real": real, "fake": fake}
 
