@@ -239,3 +239,42 @@ def test_a_bad_results_argument_exits_2_naming_it(command, kind, tmp_path) -> No
     status, printed = _run(argv)
     assert status == 2 and "Traceback" not in printed and results.name in printed, printed
     assert not out.exists()
+
+
+SCENE_COMMANDS = {  # PATH and OUT are filled in
+    **{f"build-{kind}": ["build", "--from", kind, "PATH", "--out", "OUT", "--quiet"]
+       for kind in ("mesh", "pointcloud", "zind", "rosmap")},
+    **{f"e2e-{kind}": ["e2e", "--from", kind, "PATH", "--methods", "all_floor", "--out", "OUT",
+                       "--quiet"] for kind in ("mesh", "zind", "rosmap")},
+    "multisolution": ["multisolution", "--data", "PATH", "--methods", "all_floor", "--out",
+                      "OUT", "--quiet"],
+    "benchmark": ["benchmark", "--data", "PATH", "--methods", "all_floor", "--out", "OUT",
+                  "--quiet"],
+}
+
+
+@pytest.mark.parametrize("kind", ["missing", "empty", "truncated", "garbage"])
+@pytest.mark.parametrize("command", sorted(SCENE_COMMANDS))
+def test_a_bad_scene_or_data_file_exits_2_naming_it(command, kind, tmp_path) -> None:
+    """A scene file no reader can read (a build of only that file makes nothing), or data
+    that is no store or release: exit 2 naming the file, and no output folder left that
+    would refuse the corrected retry as "other settings"."""
+    path = _bad_files(tmp_path)[kind]
+    out = tmp_path / "out"
+    names = {"PATH": str(path), "OUT": str(out)}
+    status, printed = _run([names.get(item, item) for item in SCENE_COMMANDS[command]])
+    assert status == 2, printed
+    assert "Traceback" not in printed and path.name in printed, printed
+    assert not out.exists()
+
+
+def test_a_benchmark_that_fails_before_any_result_leaves_no_plan(tmp_path, tiny_release) -> None:
+    out = tmp_path / "out"
+    argv = ["benchmark", "--data", str(tiny_release), "--methods", "all_floor", "--out",
+            str(out), "--quiet", "--title", "t"]
+    status, printed = _run([*argv, "--split", "val"])  # the release has test observations only
+    assert status == 2 and "Traceback" not in printed and "val" in printed, printed
+    assert not out.exists()
+    status, printed = _run(argv)  # the corrected retry is not refused as "other settings"
+    assert status == 0, printed
+    assert (out / "benchmark.json").is_file() and (out / "report").is_dir()

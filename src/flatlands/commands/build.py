@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import shutil
 import sys
+from pathlib import Path
 
 from flatlands.build.plan import SOURCE_KINDS, parse_shard
 from flatlands.build.runner import BuildConfig, build
 from flatlands.commands._common import COUNT, POSITIVE_INT, POSITIVE_REAL, SEED
+from flatlands.errors import FlatLandsDataError
 from flatlands.synthesis.config import SynthesisConfig
 
 
@@ -69,8 +72,19 @@ def run(args: argparse.Namespace) -> int:
         if marker["error"]:
             print(f"skipped scene {marker['key']}: {marker['error']}", file=sys.stderr)
 
-    result = build(config, args.out, workers=args.workers, shard=parse_shard(args.shard),
+    shard = parse_shard(args.shard)
+    created = not Path(args.out).exists()
+    result = build(config, args.out, workers=args.workers, shard=shard,
                    progress=not args.quiet, on_marker=report)
+    if result["complete"] and result["stats"]["failed"] and \
+            len(result["stats"]["failed"]) == result["planned"]:
+        # nothing could be read: an error, and no build folder that refuses the retry
+        if created and args.shard is None:
+            shutil.rmtree(args.out, ignore_errors=True)
+        first = result["stats"]["failed"][0]["error"]
+        more = result["planned"] - 1
+        raise FlatLandsDataError(args.path or args.out, "no scene could be made; "
+                                 f"{first}" + (f" (and {more} more failed)" if more else ""))
     print(f"{result['made']} scenes made, {result['failed']} failed; "
           f"{result['finished']} of {result['planned']} finished in {args.out}")
     if result["complete"]:

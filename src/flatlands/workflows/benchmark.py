@@ -10,6 +10,7 @@ by batch, sweeps value by value, the study method by method.
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -145,15 +146,40 @@ def _check_plan(out: Path, plan: dict[str, Any]) -> None:
 
 def run_benchmark(config: BenchmarkConfig, out: str | Path, *,
                   progress: bool = True) -> dict[str, Any]:
-    """Run (or resume) the benchmark into ``out``; returns the report manifest."""
+    """Run (or resume) the benchmark into ``out``; returns the report manifest.
+
+    The methods and the data are checked before anything is written; a run that fails
+    before any result exists leaves no ``benchmark.json`` behind (so a corrected retry
+    into the same ``out`` is not refused as "other settings").
+    """
     out = Path(out)
     planned = plan_methods(config)
+    open_observations(config.data, split=config.split, ood_sources=config.ood_sources)
+    created = not out.exists()
+    fresh = not (out / PLAN_FILE).exists()
     out.mkdir(parents=True, exist_ok=True)
     plan = {**asdict(config), "methods": [asdict(m) for m in planned]}
     plan["report"] = asdict(config.report)
     if config.ood_sources is None:  # recorded as before, so earlier benchmark folders resume
         plan["ood_sources"] = list(DEFAULT_OOD_SOURCES)
     _check_plan(out, plan)
+    try:
+        return _run_planned(config, planned, out, progress)
+    except BaseException:
+        if fresh and not _holds_results(out):
+            (out / PLAN_FILE).unlink(missing_ok=True)
+            if created:
+                shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _holds_results(out: Path) -> bool:
+    """Whether ``out`` holds any file besides the plan (a finished or resumable part)."""
+    return any(path.is_file() and path != out / PLAN_FILE for path in out.rglob("*"))
+
+
+def _run_planned(config: BenchmarkConfig, planned: Sequence[PlannedMethod], out: Path,
+                 progress: bool) -> dict[str, Any]:
     options = dict(split=config.split, every=config.every, limit=config.limit,
                    batch_size=config.batch_size, ood_sources=config.ood_sources,
                    progress=progress)

@@ -380,9 +380,13 @@ def run_end_to_end(config: EndToEndConfig, out: str | Path, *,
     bar.close()
     if not accepted:
         reasons = Counter(reason_kind(r["reason"]) for r in rejected)
+        failures = ""
+        if failed_scenes:
+            failures = (f"; failed scenes: {len(failed_scenes)}, the first "
+                        f"{failed_scenes[0]['scene']}: {failed_scenes[0]['error']}")
         raise FlatLandsDataError(out, "no observation to score: the pipeline made "
                                  f"{len(rejected)} and the front end rejected all of them "
-                                 f"({dict(reasons)}); failed scenes: {len(failed_scenes)}")
+                                 f"({dict(reasons)}){failures}")
 
     rows: list[dict[str, Any]] = []
     method_summaries = []
