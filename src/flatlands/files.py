@@ -30,6 +30,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from flatlands.errors import FlatLandsDataError
+
 PARTIAL_TAG = "partial"
 """Staging folders are ``.NAME.partial-<hex>`` beside their target."""
 
@@ -74,6 +76,27 @@ def atomic_write_json(path: str | Path, value: Any) -> Path:
     """Write ``value`` as indented JSON (:func:`json_text`) to ``path`` atomically."""
     return atomic_write_text(path, json_text(value))
 
+
+
+def read_json(path: str | Path, fix: str = "") -> Any:
+    """The JSON value of ``path`` (UTF-8).
+
+    Args:
+        path: the file.
+        fix: what the user can do about a damaged file, appended to the message (e.g.
+            "remove it or use another --out").
+
+    Raises:
+        FlatLandsDataError: naming ``path`` when it is missing, not UTF-8 or not JSON.
+    """
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as error:
+        raise FlatLandsDataError(path, "missing") from error
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        rule = f"not readable JSON ({error})" + (f": {fix}" if fix else "")
+        raise FlatLandsDataError(path, rule) from error
 
 def temporary_files(folder: str | Path) -> list[Path]:
     """The temporary files :func:`atomic_write` leaves in ``folder`` when it is killed."""

@@ -77,8 +77,8 @@ def read_prediction(folder: str | Path, observation: Observation) -> np.ndarray:
             if "samples" not in archive.files:
                 raise FlatLandsDataError(where, "npz has no array named 'samples'")
             samples = archive["samples"]
-    except (OSError, ValueError, zipfile.BadZipFile) as error:
-        raise FlatLandsDataError(where, f"unreadable npz: {error}") from error
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:  # EOF: empty file
+        raise FlatLandsDataError(where, f"unreadable npz: {error or 'empty file'}") from error
     height, width = observation.floor.shape
     if samples.dtype != np.bool_:
         raise FlatLandsDataError(where, f"samples must be bool, got {samples.dtype}")

@@ -278,3 +278,28 @@ def test_a_benchmark_that_fails_before_any_result_leaves_no_plan(tmp_path, tiny_
     status, printed = _run(argv)  # the corrected retry is not refused as "other settings"
     assert status == 0, printed
     assert (out / "benchmark.json").is_file() and (out / "report").is_dir()
+
+
+@pytest.mark.parametrize("state", ["build", "benchmark", "evaluate-part"])
+def test_a_damaged_state_file_in_out_exits_2_naming_it(state, tmp_path, tiny_release) -> None:
+    """The files a resumable command keeps in OUT (its settings, a finished batch): a
+    damaged one is named with what to do, never a traceback."""
+    out = tmp_path / "out"
+    if state == "build":
+        damaged = out / ".build" / "config.json"
+        argv = ["build", "--from", "procedural", "--scenes", "1", "--out", str(out), "--quiet"]
+    elif state == "benchmark":
+        damaged = out / "benchmark.json"
+        argv = ["benchmark", "--data", str(tiny_release), "--methods", "all_floor", "--out",
+                str(out), "--quiet"]
+    else:
+        argv = ["evaluate", "--data", str(tiny_release), "--method", "all_floor", "--out",
+                str(out), "--batch-size", "1", "--quiet"]
+        assert _run(argv)[0] == 0
+        (out / "summary.json").unlink()  # as if killed before the end
+        damaged = out / "parts" / "part_000000000.json"
+    damaged.parent.mkdir(parents=True, exist_ok=True)
+    damaged.write_bytes(b'{"settings": ')
+    status, printed = _run(argv)
+    assert status == 2 and "Traceback" not in printed, printed
+    assert damaged.name in printed and "not readable JSON" in printed, printed

@@ -71,6 +71,13 @@ def test_bad_predictions_are_rejected_naming_the_observation(release, tmp_path, 
                 "--out", str(tmp_path / "out3")) == 2
     assert "missing prediction file" in capsys.readouterr().err
 
+    for index, content in enumerate([b"", b"PK\x03\x04 truncated", b"\x00" * 64]):
+        (pred / "a2.npz").write_bytes(content)  # empty (numpy: EOFError), broken zip, garbage
+        assert _run("evaluate", "--data", str(release), "--predictions", str(pred),
+                    "--out", str(tmp_path / f"out_bad{index}")) == 2
+        message = capsys.readouterr().err
+        assert "a2" in message and "unreadable npz" in message and "Traceback" not in message
+
 
 def test_rerun_resumes_finished_batches_and_gives_identical_results(release, tmp_path):
     out = tmp_path / "run"

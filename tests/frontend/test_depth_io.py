@@ -95,6 +95,12 @@ def test_other_rejections(tmp_path):
     broken_npy = tmp_path / "broken.npy"
     broken_npy.write_bytes(b"\x93NUMPY garbage")
     assert "cannot read" in error_of(broken_npy).rule
+    empty_npy = tmp_path / "empty.npy"  # numpy raises EOFError on an empty file
+    empty_npy.write_bytes(b"")
+    assert "cannot read" in error_of(empty_npy).rule
+    empty_png = tmp_path / "empty.png"
+    empty_png.write_bytes(b"")
+    assert "cannot read" in error_of(empty_png, depth_scale=1000.0).rule
     exr = tmp_path / "depth.exr"
     exr.write_bytes(b"")
     assert "unsupported depth format" in error_of(exr).rule

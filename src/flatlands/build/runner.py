@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import importlib
-import json
 import shutil
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -40,7 +39,7 @@ from flatlands.build.plan import (
 )
 from flatlands.build.stats import render_stats, summarize_markers
 from flatlands.errors import FlatLandsDataError
-from flatlands.files import atomic_write_json, atomic_write_text
+from flatlands.files import atomic_write_json, atomic_write_text, read_json
 from flatlands.io.release import OOD_KEY, SPLIT_FOLDERS, write_observation
 from flatlands.scenes.scene import BEVScene
 from flatlands.synthesis.config import SynthesisConfig
@@ -204,7 +203,7 @@ def _marker_path(out: Path, key: str) -> Path:
 def _check_config(out: Path, settings: dict[str, Any]) -> None:
     path = out / BUILD_FOLDER / "config.json"
     if path.exists():
-        previous = json.loads(path.read_text())
+        previous = read_json(path, "remove the folder or use another --out")
         if previous != settings:
             changed = sorted(k for k in settings.keys() | previous.keys()
                              if settings.get(k) != previous.get(k))
@@ -288,7 +287,8 @@ def build(
                 on_marker(marker)
     bar.close()
     markers = [_marker_path(out, spec.key) for spec in specs]
-    finished = [json.loads(path.read_text()) for path in markers if path.exists()]
+    finished = [read_json(path, "remove it to make the scene again")
+                for path in markers if path.exists()]
     complete = len(finished) == len(specs)
     stats = None
     if complete:

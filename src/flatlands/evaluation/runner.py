@@ -36,6 +36,7 @@ from flatlands.files import (
     csv_text,
     nan_to_none,
     none_to_nan,
+    read_json,
     remove_temporary_files,
 )
 from flatlands.io.data import ReleaseObservations, open_observations
@@ -229,7 +230,7 @@ def _score(observations: Any, indices: Sequence[int], source: SampleSource, out:
     for start in starts:
         part = out / "parts" / f"part_{start:09d}.json"
         if part.exists():
-            saved = json.loads(part.read_text())
+            saved = read_json(part, "remove it to score the batch again")
             batch_records, batch_skipped = saved["records"], saved["skipped"]
         else:
             batch, batch_skipped = [], []

@@ -29,7 +29,7 @@ DEPTH_SUFFIXES: tuple[str, ...] = (".npy", ".png")
 def _read_npy(path: Path, depth_scale: float | None) -> np.ndarray:
     try:
         values = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as error:
+    except (OSError, ValueError, EOFError) as error:  # EOFError: an empty file
         raise FlatLandsDataError(path, f"cannot read the depth map ({error})") from error
     if not isinstance(values, np.ndarray):
         raise FlatLandsDataError(path, "a .npy depth map must hold one array, not an archive")

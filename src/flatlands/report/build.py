@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import base64
 import re
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -80,8 +81,12 @@ class _MapSource:
 
 
 def _load_samples(path: Path) -> np.ndarray:
-    with np.load(path) as archive:
-        return np.asarray(archive["samples"], dtype=bool)
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            return np.asarray(archive["samples"], dtype=bool)
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:
+        raise FlatLandsDataError(path, f"not a predictions file with 'samples' "
+                                 f"({error or 'empty'})") from error
 
 
 def _best_sample(samples: np.ndarray, observation: Observation) -> np.ndarray:

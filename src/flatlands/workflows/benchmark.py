@@ -24,7 +24,7 @@ from flatlands.evaluation.multi_solution import (
 )
 from flatlands.evaluation.runner import evaluate
 from flatlands.evaluation.sources import method_source
-from flatlands.files import atomic_write_json
+from flatlands.files import atomic_write_json, read_json
 from flatlands.io.data import open_observations
 from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.methods import create_method, method_classes
@@ -134,7 +134,7 @@ def _check_plan(out: Path, plan: dict[str, Any]) -> None:
     path = out / PLAN_FILE
     plan = json.loads(json.dumps(plan))  # tuples -> lists, as read back
     if path.exists():
-        previous = json.loads(path.read_text())
+        previous = read_json(path, "remove it or use another --out")
         changed = sorted(key for key in plan.keys() | previous.keys()
                          if key != "report" and plan.get(key) != previous.get(key))
         if changed:

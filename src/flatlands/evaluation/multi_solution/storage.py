@@ -5,6 +5,7 @@ reads them back instead of sampling again."""
 from __future__ import annotations
 
 import re
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -47,8 +48,8 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
     try:
         with np.load(path, allow_pickle=False) as data:
             return {key: data[key] for key in data.files}
-    except (OSError, ValueError) as error:
-        raise FlatLandsDataError(path, f"cannot read the file ({error})") from error
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:  # EOF: empty file
+        raise FlatLandsDataError(path, f"cannot read the file ({error or 'empty'})") from error
 
 
 def save_case(out: str | Path, case: MultiSolutionCase) -> Path:
