@@ -129,6 +129,37 @@ def eval_mask(unobserved: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return np.logical_and(unobserved, valid)
 
 
+
+CONDITIONINGS: tuple[str, ...] = ("paper", "open")
+"""What a model is told is unobserved: ``paper`` U = V & ~O (the benchmark's, which traces
+the building's outline V), ``open`` U' = ~O on the whole canvas (what a robot's front end
+gives, which has no V). M_eval and every metric stay U & V in both."""
+
+
+def model_unobserved(unobserved: np.ndarray, valid: np.ndarray,
+                     conditioning: str = "paper") -> np.ndarray:
+    """The unobserved mask a model is given under ``conditioning`` (:data:`CONDITIONINGS`).
+
+    The observed cells are O = V & ~U, so the open mask is ~O = U | ~V; F_obs is unchanged
+    (it is empty outside V).
+
+    Args:
+        unobserved: U, bool ``(..., H, W)``.
+        valid: V, bool, same shape.
+        conditioning: ``paper`` or ``open``.
+
+    Returns:
+        bool, same shape: U (paper) or U | ~V (open).
+
+    Raises:
+        ValueError: an unknown conditioning.
+    """
+    if conditioning == "paper":
+        return np.asarray(unobserved, dtype=bool)
+    if conditioning == "open":
+        return np.asarray(unobserved, dtype=bool) | ~np.asarray(valid, dtype=bool)
+    raise ValueError(f"unknown conditioning {conditioning!r}; one of {', '.join(CONDITIONINGS)}")
+
 def assemble_completion(
     observed_floor: np.ndarray, unobserved: np.ndarray, prediction: np.ndarray
 ) -> np.ndarray:

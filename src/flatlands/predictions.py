@@ -17,7 +17,7 @@ import numpy as np
 
 from flatlands.errors import FlatLandsDataError
 from flatlands.files import atomic_write, atomic_write_json
-from flatlands.observation import Observation
+from flatlands.observation import Observation, model_unobserved
 
 INFO_FILE = "predictions.json"
 
@@ -57,8 +57,13 @@ def read_info(folder: str | Path) -> dict[str, Any]:
     return value
 
 
-def read_prediction(folder: str | Path, observation: Observation) -> np.ndarray:
+def read_prediction(folder: str | Path, observation: Observation,
+                    conditioning: str = "paper") -> np.ndarray:
     """Load and check the samples of one observation.
+
+    ``conditioning`` is the one the samples were made under
+    (:func:`~flatlands.observation.model_unobserved`): they must equal F_obs on the cells
+    the model was given as observed (outside U for ``paper``, on O = V & ~U for ``open``).
 
     Returns:
         bool ``(K, H, W)`` with ``(H, W)`` the observation's map size.
@@ -86,11 +91,12 @@ def read_prediction(folder: str | Path, observation: Observation) -> np.ndarray:
         raise FlatLandsDataError(
             where, f"samples must have shape (K, {height}, {width}), got {samples.shape}"
         )
-    outside = ~observation.unobserved
+    outside = ~model_unobserved(observation.unobserved, observation.valid, conditioning)
     broken = (samples[:, outside] != observation.observed_floor[outside]).sum()
     if broken:
         raise FlatLandsDataError(
-            where, f"samples break the observed evidence: {int(broken)} cells outside U differ "
-            "from F_obs (completions must be clamped)"
+            where, f"samples break the observed evidence: {int(broken)} cells the model was "
+            f"given as observed ({conditioning} conditioning) differ from F_obs (completions "
+            "must be clamped)"
         )
     return samples

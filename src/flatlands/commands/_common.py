@@ -10,6 +10,7 @@ from typing import Any
 
 from flatlands.errors import FlatLandsDataError
 from flatlands.io.release import DEFAULT_OOD_SOURCES
+from flatlands.observation import CONDITIONINGS
 
 REPORT_EXTRA: tuple[str, ...] = ("matplotlib", "markdown")
 """Packages of the ``report`` extra."""
@@ -104,6 +105,15 @@ def add_method_arguments(parser: argparse.ArgumentParser, required: bool,
                         "50, 50, 25)" + suffix)
     parser.add_argument("--guidance", type=NON_NEGATIVE_REAL, default=None, metavar="S", **many,
                         help="classifier-free guidance scale s (default: 2)" + suffix)
+
+
+def add_conditioning_argument(parser: argparse.ArgumentParser, default: str | None = "paper"
+                              ) -> None:
+    """``--conditioning {paper,open}``: what a model is told is unobserved."""
+    parser.add_argument("--conditioning", choices=CONDITIONINGS, default=default,
+                        help="what the model is told is unobserved: 'paper' U = V & ~O (the "
+                        "benchmark's), 'open' ~O on the whole canvas (what a robot's front end "
+                        "gives); scores stay on U & V (default: paper)")
 
 
 def split_value(split: str) -> str | None:

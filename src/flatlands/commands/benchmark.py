@@ -9,6 +9,7 @@ from flatlands.commands._common import (
     NON_NEGATIVE_REAL,
     POSITIVE_INT,
     SEED,
+    add_conditioning_argument,
     report_module,
     split_value,
 )
@@ -56,6 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="multi-solution cases from similar views of different scenes "
                         "(as flatlands multisolution --across-scenes)")
     parser.add_argument("--title", default=ReportConfig.title, help="report title")
+    add_conditioning_argument(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.set_defaults(func=run)
 
@@ -69,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
         samples=args.samples, seed=args.seed, split=split, every=args.every,
         limit=args.limit, batch_size=args.batch_size,
         ood_sources=tuple(args.ood_source) if args.ood_source else None,
-        guidance=tuple(args.guidance), steps=args.steps, multi_solution_groups=args.multi_solution,
+        guidance=tuple(args.guidance), steps=args.steps, conditioning=args.conditioning,
+        multi_solution_groups=args.multi_solution,
         multi_solution_size=args.multi_solution_size, multi_solution_split=split,
         multi_solution_across_scenes=args.across_scenes,
         report=ReportConfig(title=args.title))

@@ -6,6 +6,7 @@ import argparse
 
 from flatlands.commands._common import (
     COUNT,
+    add_conditioning_argument,
     add_data_arguments,
     add_method_arguments,
     split_value,
@@ -46,6 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         if action.dest == "data":
             action.required = False
     add_method_arguments(parser, required=False, sweep=True)
+    add_conditioning_argument(parser, default=None)  # --predictions: the recorded one
     parser.set_defaults(func=run, _parser=parser)
 
 
@@ -69,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     if args.predictions is not None:
         if args.steps or args.guidance:
             parser.error("--steps and --guidance apply to a --method, not to --predictions")
-        source = PredictionSamples(args.predictions)
+        source = PredictionSamples(args.predictions, conditioning=args.conditioning)
     elif swept:
         parameter = swept[0]
         other = "steps" if parameter == "guidance" else "guidance"
@@ -80,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
             parser.error(str(error))
         rows = sweep(args.data, args.method, args.checkpoint, parameter,
                      getattr(args, parameter), args.out, samples=args.samples,
-                     seed=args.seed, fixed=fixed, **options)
+                     seed=args.seed, fixed=fixed, conditioning=args.conditioning or "paper",
+                     **options)
         print(render_sweep(rows, parameter))
         print(f"sweep of {len(rows)} {parameter} values in {args.out}")
         return 0
@@ -88,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             source = method_source(
                 args.method, args.checkpoint, args.samples, args.seed,
+                args.conditioning or "paper",
                 steps=args.steps[0] if args.steps else None,
                 guidance=args.guidance[0] if args.guidance else None)
         except ValueError as error:

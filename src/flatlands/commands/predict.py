@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from flatlands.commands._common import (
+    add_conditioning_argument,
     add_data_arguments,
     add_method_arguments,
     split_value,
@@ -23,6 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_data_arguments(parser)
     add_method_arguments(parser, required=True)
+    add_conditioning_argument(parser)
     parser.add_argument("--out", required=True, help="predictions folder PRED")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -31,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         source = method_source(args.method, args.checkpoint, args.samples, args.seed,
-                               steps=args.steps, guidance=args.guidance)
+                               args.conditioning, steps=args.steps, guidance=args.guidance)
     except FlatLandsDataError:
         raise
     except ValueError as error:  # options the method does not take

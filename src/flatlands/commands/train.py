@@ -8,7 +8,13 @@ import os
 from pathlib import Path
 from typing import Any
 
-from flatlands.commands._common import COUNT, POSITIVE_INT, POSITIVE_REAL, SEED
+from flatlands.commands._common import (
+    COUNT,
+    POSITIVE_INT,
+    POSITIVE_REAL,
+    SEED,
+    add_conditioning_argument,
+)
 from flatlands.methods.lama_ensemble import MEMBER_METHOD, MEMBER_SEEDS
 from flatlands.training.config import TrainConfig
 from flatlands.training.loop import build_objective, train
@@ -18,12 +24,14 @@ _OVERRIDES: dict[str, str] = {
     "steps": "steps", "batch_size": "batch_size", "resolution": "resolution", "seed": "seed",
     "lr": "lr", "val_every": "val_every", "checkpoint_every": "checkpoint_every",
     "workers": "num_workers", "log_every": "log_every", "val_batches": "val_batches",
+    "conditioning": "conditioning",
 }
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "train", help="train a learned method (unet, pconv_unet, lama, lama_ensemble)",
+        "train", help="train a learned method (unet, pconv_unet, lama, lama_ensemble, "
+        "diffusion, flow_matching, fm_xattn)",
         description="Train a learned completion method on the train split of a release or "
         "packed store, validating on its val split by micro-IoU. Writes RUN/last (resumable), "
         "RUN/best and RUN/log.jsonl; rerunning the same command resumes. lama_ensemble trains "
@@ -58,6 +66,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "(value read as JSON, else as a string; repeatable)")
     parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: auto)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_conditioning_argument(parser, default=None)
     parser.set_defaults(func=run, _parser=parser)
 
 

@@ -258,6 +258,7 @@ def _score(observations: Any, indices: Sequence[int], source: SampleSource, out:
     samples = len(records[0]["best_of_k"])
     summary = summarize(records, source.label, samples)
     summary["skipped_invalid"] = len(skipped)
+    summary["conditioning"] = getattr(source, "conditioning", "paper")
     summary["settings"] = settings
     atomic_write_text(out / CSV_FILE, _csv_text(records, samples))
     atomic_write_json(out / SUMMARY_FILE, nan_to_none(summary))

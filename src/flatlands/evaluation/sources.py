@@ -16,8 +16,13 @@ from flatlands.methods import (
     method_classes,
     observation_seed,
 )
-from flatlands.observation import Observation
+from flatlands.observation import CONDITIONINGS, Observation, model_unobserved
 from flatlands.predictions import read_info, read_prediction
+
+
+def conditioning_label(conditioning: str) -> str:
+    """Row-label suffix of a conditioning: empty for the paper's, `` [open]`` otherwise."""
+    return "" if conditioning == "paper" else f" [{conditioning}]"
 
 
 class MethodSamples:
@@ -28,25 +33,38 @@ class MethodSamples:
         samples: K.
         seed: run seed; observation ``i`` uses ``observation_seed(seed, obs_id)``, so its
             samples do not depend on batch size, order or resumption.
+        checkpoint: the model folder or run it was loaded from (names the row).
+        conditioning: what the method is told is unobserved (:data:`CONDITIONINGS`):
+            ``paper`` U, ``open`` ~O on the whole canvas; scoring stays on U & V.
     """
 
     def __init__(self, method: CompletionMethod, samples: int, seed: int,
-                 checkpoint: str | None = None) -> None:
+                 checkpoint: str | None = None, conditioning: str = "paper") -> None:
+        if conditioning not in CONDITIONINGS:
+            raise ValueError(f"unknown conditioning {conditioning!r}; one of "
+                             f"{', '.join(CONDITIONINGS)}")
         self.method, self.samples, self.seed, self.checkpoint = method, samples, seed, checkpoint
+        self.conditioning = conditioning
         # A checkpoint names the row, so two runs of one method stay apart in comparisons.
         self.label = method.name if checkpoint is None else (
             f"{method.name} ({Path(checkpoint).name})")
-        self.label += method.settings_label()
+        self.label += method.settings_label() + conditioning_label(conditioning)
 
     def describe(self) -> dict[str, Any]:
-        """The settings that determine the samples (recorded in ``run.json``)."""
-        return {"method": self.method.name, "checkpoint": self.checkpoint,
-                "samples": self.samples, "seed": self.seed, **self.method.settings()}
+        """The settings that determine the samples (recorded in ``run.json``; the
+        conditioning only when it is not the paper's, so earlier run files still match)."""
+        described = {"method": self.method.name, "checkpoint": self.checkpoint,
+                     "samples": self.samples, "seed": self.seed, **self.method.settings()}
+        if self.conditioning != "paper":
+            described["conditioning"] = self.conditioning
+        return described
 
     def __call__(self, observations: Sequence[Observation]) -> np.ndarray:
-        """bool ``(N, K, H, W)`` clamped completions."""
+        """bool ``(N, K, H, W)`` completions, clamped to the evidence the method was given."""
         observed_floor = np.stack([obs.observed_floor for obs in observations])
-        unobserved = np.stack([obs.unobserved for obs in observations])
+        unobserved = model_unobserved(np.stack([obs.unobserved for obs in observations]),
+                                      np.stack([obs.valid for obs in observations]),
+                                      self.conditioning)
         seeds = [observation_seed(self.seed, obs.obs_id) for obs in observations]
         return self.method.complete(observed_floor, unobserved, self.samples, seeds)
 
@@ -54,20 +72,33 @@ class MethodSamples:
 class PredictionSamples:
     """Samples read from a ``flatlands predict`` folder (or any folder of the same format).
 
-    Every observation must have the same K; the first file read fixes it.
+    Every observation must have the same K; the first file read fixes it. The conditioning
+    is the one ``predictions.json`` records (``paper`` when it says none); a different
+    ``conditioning`` given by the caller is refused.
     """
 
-    def __init__(self, folder: str | Path, label: str | None = None) -> None:
+    def __init__(self, folder: str | Path, label: str | None = None,
+                 conditioning: str | None = None) -> None:
         self.folder = Path(folder)
         if not self.folder.is_dir():
             raise FlatLandsDataError(self.folder, "predictions folder does not exist")
         self.info = read_info(self.folder)
-        self.label = label or self.info.get("method") or self.folder.name
+        recorded = self.info.get("conditioning", "paper")
+        if conditioning is not None and conditioning != recorded:
+            raise FlatLandsDataError(self.folder / "predictions.json",
+                                     f"written under the {recorded} conditioning, not "
+                                     f"--conditioning {conditioning}")
+        self.conditioning = recorded
+        self.label = (label or self.info.get("method") or self.folder.name) + \
+            conditioning_label(recorded)
         self.samples: int | None = self.info.get("samples")
 
     def describe(self) -> dict[str, Any]:
-        return {"predictions": str(self.folder.resolve()), "method": self.label,
-                "samples": self.samples}
+        described = {"predictions": str(self.folder.resolve()), "method": self.label,
+                     "samples": self.samples}
+        if self.conditioning != "paper":
+            described["conditioning"] = self.conditioning
+        return described
 
     def unmatched(self, obs_ids: Iterable[str]) -> list[str]:
         """Names of the folder's prediction files (``<obs_id>.npz``) whose id is not in
@@ -77,7 +108,7 @@ class PredictionSamples:
                       if not path.name.startswith(".") and path.stem not in known)
 
     def __call__(self, observations: Sequence[Observation]) -> np.ndarray:
-        batch = [read_prediction(self.folder, obs) for obs in observations]
+        batch = [read_prediction(self.folder, obs, self.conditioning) for obs in observations]
         for obs, samples in zip(observations, batch, strict=True):
             if self.samples is None:
                 self.samples = samples.shape[0]
@@ -105,8 +136,8 @@ def check_sampler_options(name: str, options: dict[str, Any]) -> None:
 
 
 def method_source(name: str, checkpoint: str | None, samples: int, seed: int,
-                  **options: Any) -> MethodSamples:
-    """Build the sample source of a registered method.
+                  conditioning: str = "paper", **options: Any) -> MethodSamples:
+    """Build the sample source of a registered method under ``conditioning``.
 
     ``options`` whose value is None are dropped; sampler options (``steps``, ``guidance``)
     given to a method without a sampler raise ``ValueError``.
@@ -118,4 +149,5 @@ def method_source(name: str, checkpoint: str | None, samples: int, seed: int,
     except KeyError as error:  # an unknown name: the message lists the registered ones
         raise FlatLandsDataError("--method", str(error.args[0] if error.args else error)
                                  ) from error
-    return MethodSamples(method, samples, seed, checkpoint=checkpoint)
+    return MethodSamples(method, samples, seed, checkpoint=checkpoint,
+                         conditioning=conditioning)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from flatlands.grid import GRID_SIZE, pool_factor
+from flatlands.observation import CONDITIONINGS
 
 GRADIENT_CHECKPOINTING_FIELDS: tuple[str, ...] = ("gradient_checkpointing", "grad_checkpointing")
 """Model-config field names through which :attr:`TrainConfig.grad_checkpointing` is passed."""
@@ -46,6 +47,9 @@ class TrainConfig:
         sync_batchnorm: under multi-GPU DDP, BatchNorm layers become SyncBatchNorm, so their
             statistics are over the global batch as in single-process training (PyTorch
             has no CPU SyncBatchNorm: gloo runs keep per-process statistics).
+        conditioning: what the model is told is unobserved (``paper``: U = V & ~O;
+            ``open``: ~O on the whole canvas, as the front end gives); the loss stays on
+            U & V.
         model: the objective's model config as a dict (its dataclass fields).
     """
 
@@ -65,6 +69,7 @@ class TrainConfig:
     num_workers: int = 4
     deterministic: bool = False
     sync_batchnorm: bool = True
+    conditioning: str = "paper"
     model: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -79,6 +84,9 @@ class TrainConfig:
         if self.lr <= 0 or self.weight_decay < 0:
             raise ValueError(f"need lr > 0 and weight_decay >= 0, got {self.lr}, "
                              f"{self.weight_decay}")
+        if self.conditioning not in CONDITIONINGS:
+            raise ValueError(f"conditioning must be one of {', '.join(CONDITIONINGS)}, got "
+                             f"{self.conditioning!r}")
         object.__setattr__(self, "betas", tuple(float(beta) for beta in self.betas))
         object.__setattr__(self, "model", dict(self.model))
 

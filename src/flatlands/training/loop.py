@@ -48,6 +48,7 @@ from flatlands.inference.model_folder import (
     read_weights,
 )
 from flatlands.metrics import confusion_counts
+from flatlands.observation import model_unobserved
 from flatlands.training import distributed
 from flatlands.training.checkpoint import load_training_state, save_model
 from flatlands.training.config import GRADIENT_CHECKPOINTING_FIELDS, TrainConfig
@@ -111,10 +112,12 @@ class PooledBatch:
     """Collate FlatLandsDataset items (canonical bool ``(256, 256)`` maps) into a training
     batch at resolution ``256 / factor``: float32 ``(N, 1, r, r)`` maps of
     :data:`BATCH_MAPS` (inputs by :func:`pool_evidence`, targets by :func:`pool_targets`)
-    and ``index``, int64 ``(N,)``. Runs in the DataLoader workers."""
+    and ``index``, int64 ``(N,)``. ``unobserved`` is what the model is told under the
+    ``conditioning`` (:func:`~flatlands.observation.model_unobserved`); ``eval_mask`` stays
+    U & V. Runs in the DataLoader workers."""
 
-    def __init__(self, factor: int) -> None:
-        self.factor = factor
+    def __init__(self, factor: int, conditioning: str = "paper") -> None:
+        self.factor, self.conditioning = factor, conditioning
 
     def __call__(self, items: Sequence[Mapping[str, Any]]) -> dict[str, Tensor]:
         def stack(name: str) -> Tensor:
@@ -122,7 +125,9 @@ class PooledBatch:
             return torch.from_numpy(np.stack([np.asarray(item[name]) for item in items]))[:, None]
 
         unobserved = stack("unobserved")
-        observed_floor, unobserved_r = pool_evidence(stack("observed_floor"), unobserved,
+        given = torch.from_numpy(model_unobserved(unobserved.numpy(), stack("valid").numpy(),
+                                                  self.conditioning))
+        observed_floor, unobserved_r = pool_evidence(stack("observed_floor"), given,
                                                      self.factor)
         floor, valid, eval_mask = pool_targets(stack("floor"), stack("valid"), unobserved,
                                                self.factor)
@@ -421,7 +426,7 @@ def _train(
                       stacklevel=2)
         val_set, validation_on = None, False
 
-    collate = PooledBatch(config.factor)
+    collate = PooledBatch(config.factor, config.conditioning)
     loader_options: dict[str, Any] = {
         "collate_fn": collate, "num_workers": config.num_workers,
         "pin_memory": device.type == "cuda",

@@ -52,6 +52,8 @@ class BenchmarkConfig:
             ``ScanNet++`` unless the data says otherwise).
         guidance: guidance scales to sweep for every method with a sampler (empty: none).
         steps: sampler steps of every method with a sampler (None: each method's default).
+        conditioning: what the methods are told is unobserved in the evaluations and
+            sweeps (``paper`` or ``open``; the multi-solution study keeps its own evidence).
         multi_solution_groups: multi-solution cases to build (0: no study);
             ``multi_solution_size`` observations each, from ``multi_solution_split``; views of
             one scene, or with ``multi_solution_across_scenes`` structurally similar views
@@ -70,6 +72,7 @@ class BenchmarkConfig:
     ood_sources: tuple[str, ...] | None = None
     guidance: tuple[float, ...] = ()
     steps: int | None = None
+    conditioning: str = "paper"
     multi_solution_groups: int = 0
     multi_solution_size: int = 5
     multi_solution_split: str | None = "test"
@@ -135,6 +138,7 @@ def _check_plan(out: Path, plan: dict[str, Any]) -> None:
     plan = json.loads(json.dumps(plan))  # tuples -> lists, as read back
     if path.exists():
         previous = read_json(path, "remove it or use another --out")
+        previous.setdefault("conditioning", "paper")  # written before the option existed
         changed = sorted(key for key in plan.keys() | previous.keys()
                          if key != "report" and plan.get(key) != previous.get(key))
         if changed:
@@ -185,7 +189,7 @@ def _run_planned(config: BenchmarkConfig, planned: Sequence[PlannedMethod], out:
                    progress=progress)
     for method in planned:
         source = method_source(method.name, method.checkpoint, method.samples, config.seed,
-                               **_sampler_steps(method, config))
+                               config.conditioning, **_sampler_steps(method, config))
         evaluate(config.data, source, out / "evaluate" / method.folder_name, **options)
     if config.guidance:
         for method in planned:
@@ -193,7 +197,8 @@ def _run_planned(config: BenchmarkConfig, planned: Sequence[PlannedMethod], out:
                 continue
             sweep(config.data, method.name, method.checkpoint, "guidance", config.guidance,
                   out / "sweeps" / method.folder_name, samples=config.samples,
-                  seed=config.seed, fixed=_sampler_steps(method, config), **options)
+                  seed=config.seed, fixed=_sampler_steps(method, config),
+                  conditioning=config.conditioning, **options)
     if config.multi_solution_groups > 0:
         _multi_solution(config, planned, out / "multi_solution", progress)
     from flatlands.report.build import build_report  # matplotlib: the report extra

@@ -25,6 +25,7 @@ def sweep(
     seed: int = 0,
     fixed: dict[str, Any] | None = None,
     method_options: dict[str, Any] | None = None,
+    conditioning: str = "paper",
     **evaluate_options: Any,
 ) -> list[dict[str, Any]]:
     """Evaluate ``method`` once per value of ``parameter`` and write the sweep table.
@@ -38,6 +39,7 @@ def sweep(
         samples, seed: K and the run seed (the same noise for every value).
         fixed: the other sampler option held fixed (e.g. ``{"steps": 50}``; None = default).
         method_options: more constructor options (``device``, ``batch_size``).
+        conditioning: what the sampler is told is unobserved (``paper`` or ``open``).
         **evaluate_options: passed to :func:`flatlands.evaluation.runner.evaluate`
             (``split``, ``limit``, ``batch_size``, ``ood_sources``, ``progress``, ...).
 
@@ -51,7 +53,7 @@ def sweep(
     rows: list[dict[str, Any]] = []
     for value in values:
         options = {**(fixed or {}), **(method_options or {}), parameter: value}
-        source = method_source(method, checkpoint, samples, seed, **options)
+        source = method_source(method, checkpoint, samples, seed, conditioning, **options)
         summary = evaluate(data, source, value_folder(out, parameter, value),
                            **evaluate_options)
         rows.append({"value": value, "settings": source.method.settings(),
