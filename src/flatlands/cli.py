@@ -11,8 +11,8 @@ from flatlands import __version__
 from flatlands.errors import FlatLandsDataError
 
 SUBCOMMANDS: tuple[str, ...] = (
-    "methods", "validate", "pack", "build", "predict", "evaluate", "train", "complete", "e2e",
-    "multisolution", "report", "benchmark",
+    "methods", "models", "validate", "pack", "build", "predict", "evaluate", "train",
+    "complete", "e2e", "multisolution", "report", "benchmark",
 )
 """Modules of ``flatlands.commands``; each defines ``register(subparsers)``."""
 

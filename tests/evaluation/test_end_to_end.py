@@ -21,6 +21,7 @@ from flatlands.workflows.end_to_end import EndToEndConfig, MethodSpec, agreement
 
 SEED, SCENES, PER_SCENE = "7", "2", "3"  # this seed keeps 2 observations in each scene
 METHODS = ("all_floor", "nn_propagation")
+LABELS = tuple(f"{method} [open]" for method in METHODS)  # e2e's default conditioning
 
 
 def e2e(out: Path, *extra: str) -> int:
@@ -64,7 +65,7 @@ def test_run_writes_its_files_and_agrees_with_the_pipeline(run):
     assert counts["accepted"] >= 2
     rows = read_rows(run)
     assert len(rows) == counts["accepted"] * len(METHODS)
-    assert {row["method"] for row in rows} == set(METHODS)
+    assert {row["method"] for row in rows} == set(LABELS)
     # perfect rendered depth and labels: the front end's evidence matches the viewshed's
     # (measured: IoU of F_obs 0.83 +- 0.06; the shortfall is the far floor that the
     # statistical outlier removal drops, precision stays above 0.98)
@@ -82,8 +83,8 @@ def test_methods_table_equals_the_csv_recomputed(run):
     rows = read_rows(run)
     table = methods_table(run)
     summary = json.loads((run / "end_to_end.json").read_text())
-    assert set(table) == set(METHODS)
-    for method in METHODS:
+    assert set(table) == set(LABELS)
+    for method in LABELS:
         mine = [row for row in rows if row["method"] == method]
         for side in ("chain", "pipeline"):
             for metric, label in (("umr", "UMR"), ("iou", "IoU"), ("f1", "F1")):
@@ -94,7 +95,7 @@ def test_methods_table_equals_the_csv_recomputed(run):
                 assert stat[metric] == pytest.approx([mean, std])
     # all_floor predicts floor on every cell of the region, so UMR = 1 - IoU (FN = 0)
     for row in rows:
-        if row["method"] == "all_floor":
+        if row["method"] == "all_floor [open]":
             for side in ("chain", "pipeline"):
                 assert float(row[f"{side}_umr"]) == pytest.approx(1 - float(row[f"{side}_iou"]))
 
@@ -104,10 +105,11 @@ def test_pipeline_columns_are_the_normal_protocol_on_the_built_release(run, tmp_
     assert main(["build", "--from", "procedural", "--scenes", SCENES, "--seed", SEED,
                  "--per-scene", PER_SCENE, "--out", str(release), "--quiet"]) == 0
     assert main(["evaluate", "--data", str(release), "--split", "all", "--method",
-                 "nn_propagation", "--seed", SEED, "--out", str(scored), "--quiet"]) == 0
+                 "nn_propagation", "--seed", SEED, "--conditioning", "open", "--out",
+                 str(scored), "--quiet"]) == 0
     with open(scored / "per_observation.csv", newline="") as handle:
         protocol = {row["obs_id"]: row for row in csv.DictReader(handle)}
-    rows = [row for row in read_rows(run) if row["method"] == "nn_propagation"]
+    rows = [row for row in read_rows(run) if row["method"] == "nn_propagation [open]"]
     assert rows and {row["obs_id"] for row in rows} <= set(protocol)
     for row in rows:
         reference = protocol[row["obs_id"]]

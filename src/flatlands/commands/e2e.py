@@ -15,6 +15,7 @@ from flatlands.commands._common import (
     add_outlier_argument,
     frontend_config,
 )
+from flatlands.observation import CONDITIONINGS
 from flatlands.synthesis.config import SynthesisConfig
 from flatlands.workflows.end_to_end import (
     DEFAULT_PER_SCENE,
@@ -57,6 +58,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="methods to score (a learned one with its model folder)")
     parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=1,
                         help="samples K per observation (default: 1)")
+    parser.add_argument("--conditioning", choices=CONDITIONINGS, default="open",
+                        help="what the models are told is unobserved, on both sides: 'open' "
+                        "~O as the front end gives (default), 'paper' U = V & ~O")
     parser.add_argument("--floor", choices=FLOOR_SOURCES, default="labels",
                         help="floor pixels from the rendered labels (a perfect segmenter, "
                         "default) or the front end's geometric segmenter")
@@ -89,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
                         synthesis=dataclasses.replace(SynthesisConfig(), **synthesis))
     config = EndToEndConfig(build=build, methods=methods, samples=args.samples,
                             floor=args.floor, batch_size=args.batch_size,
-                            frontend=frontend_config(args))
+                            frontend=frontend_config(args), conditioning=args.conditioning)
     summary = run_end_to_end(config, args.out, progress=not args.quiet)
     counts, agreement = summary["counts"], summary["agreement"]
     print(f"{counts['accepted']} of {counts['observations']} observations accepted by the "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from flatlands.methods import method_classes
+from flatlands.zoo import shipped_models
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -16,9 +17,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    shipped = {(m.method, m.conditioning) for m in shipped_models() if m.default}
     for name, cls in method_classes().items():
         kind = "stochastic" if cls.stochastic else "deterministic"
-        weights = "needs --checkpoint" if cls.needs_checkpoint else "no checkpoint"
+        weights = "no checkpoint"
+        if cls.needs_checkpoint:
+            ships = [c for method, c in sorted(shipped) if method == name]
+            weights = f"shipped ({', '.join(ships)})" if ships else "needs --checkpoint"
         summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
-        print(f"{name:<16} {kind:<13} {weights:<18} {summary}")
+        print(f"{name:<16} {kind:<13} {weights:<22} {summary}")
     return 0

@@ -16,6 +16,7 @@ from flatlands.methods import (
     method_classes,
     observation_seed,
 )
+from flatlands.methods.registry import shipped_checkpoint
 from flatlands.observation import CONDITIONINGS, Observation, model_unobserved
 from flatlands.predictions import read_info, read_prediction
 
@@ -139,13 +140,18 @@ def method_source(name: str, checkpoint: str | None, samples: int, seed: int,
                   conditioning: str = "paper", **options: Any) -> MethodSamples:
     """Build the sample source of a registered method under ``conditioning``.
 
-    ``options`` whose value is None are dropped; sampler options (``steps``, ``guidance``)
-    given to a method without a sampler raise ``ValueError``.
+    A learned method with no ``checkpoint`` uses the default shipped model for the
+    conditioning (the row is named by its id). ``options`` whose value is None are
+    dropped; sampler options (``steps``, ``guidance``) given to a method without a sampler
+    raise ``ValueError``.
     """
     options = {key: value for key, value in options.items() if value is not None}
     check_sampler_options(name, options)
+    cls = method_classes().get(name)
+    if checkpoint is None and cls is not None and cls.needs_checkpoint:
+        checkpoint = str(shipped_checkpoint(name, conditioning))  # names the row: the model id
     try:
-        method = create_method(name, checkpoint, **options)
+        method = create_method(name, checkpoint, conditioning=conditioning, **options)
     except KeyError as error:  # an unknown name: the message lists the registered ones
         raise FlatLandsDataError("--method", str(error.args[0] if error.args else error)
                                  ) from error

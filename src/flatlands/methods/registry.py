@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from flatlands.methods.base import CompletionMethod
+from flatlands.zoo import default_model, shipped_models
 
 _REGISTRY: dict[str, type[CompletionMethod]] = {}
 
@@ -48,13 +49,17 @@ def method_classes() -> dict[str, type[CompletionMethod]]:
 
 
 def create_method(
-    name: str, checkpoint: str | Path | None = None, **options: Any
+    name: str, checkpoint: str | Path | None = None, *, conditioning: str = "paper",
+    **options: Any
 ) -> CompletionMethod:
-    """Build the method ``name``; learned methods load weights from ``checkpoint``.
+    """Build the method ``name``; learned methods load weights from ``checkpoint``, or with
+    none from the default shipped model of the method for ``conditioning``
+    (:func:`flatlands.zoo.default_model`).
 
     Raises:
         KeyError: unknown name (the message lists the registered ones).
-        ValueError: a checkpoint is required and missing, or given to a method without one.
+        ValueError: a checkpoint is needed and none is given or shipped, or one is given to
+            a method without one.
     """
     classes = method_classes()
     if name not in classes:
@@ -62,8 +67,23 @@ def create_method(
     cls = classes[name]
     if cls.needs_checkpoint:
         if checkpoint is None:
-            raise ValueError(f"method {name!r} needs --checkpoint")
+            checkpoint = shipped_checkpoint(name, conditioning)
         return cls.from_checkpoint(Path(checkpoint), **options)  # type: ignore[attr-defined]
     if checkpoint is not None:
         raise ValueError(f"method {name!r} takes no checkpoint")
     return cls(**options)
+
+
+def shipped_checkpoint(name: str, conditioning: str = "paper") -> Path:
+    """The folder of the default shipped model of ``name`` for ``conditioning``.
+
+    Raises:
+        ValueError: none ships (the message says what does).
+    """
+    model = default_model(name, conditioning)
+    if model is not None:
+        return model.folder
+    others = [f"{m.id} ({m.conditioning})" for m in shipped_models() if m.method == name]
+    hint = f"; shipped for it: {', '.join(others)}" if others else ""
+    raise ValueError(f"method {name!r} needs --checkpoint: no shipped model for the "
+                     f"{conditioning} conditioning (flatlands models lists them){hint}")

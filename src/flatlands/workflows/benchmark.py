@@ -28,6 +28,7 @@ from flatlands.files import atomic_write_json, read_json
 from flatlands.io.data import open_observations
 from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.methods import create_method, method_classes
+from flatlands.methods.registry import shipped_checkpoint
 from flatlands.report.config import ReportConfig
 from flatlands.workflows.end_to_end import MethodSpec
 from flatlands.workflows.multi_solution import run_study
@@ -44,7 +45,8 @@ class BenchmarkConfig:
         data: release folder, zip or packed store.
         methods: the methods (``NAME`` or ``NAME=CHECKPOINT``).
         checkpoints: folder of training runs; a method that needs a checkpoint and names
-            none uses ``checkpoints/<name>``.
+            none uses ``checkpoints/<name>`` (with no folder: the shipped model for the
+            conditioning).
         samples: K for stochastic methods (deterministic ones are scored with K = 1).
         seed: run seed.
         split, every, limit, batch_size, ood_sources: the evaluated observations (as
@@ -112,10 +114,14 @@ def plan_methods(config: BenchmarkConfig) -> list[PlannedMethod]:
             raise FlatLandsDataError(spec.name, f"unknown method; known: {', '.join(classes)}")
         checkpoint = spec.checkpoint
         if cls.needs_checkpoint and checkpoint is None:
-            if config.checkpoints is None:
-                raise FlatLandsDataError(spec.name, "needs a checkpoint: give NAME=FOLDER or "
-                                         "--checkpoints RUNS (uses RUNS/NAME)")
-            checkpoint = str(Path(config.checkpoints) / spec.name)
+            if config.checkpoints is not None:
+                checkpoint = str(Path(config.checkpoints) / spec.name)
+            else:  # the shipped model for the conditioning
+                try:
+                    checkpoint = str(shipped_checkpoint(spec.name, config.conditioning))
+                except ValueError as error:
+                    raise FlatLandsDataError(spec.name, f"{error}; or give NAME=FOLDER or "
+                                             "--checkpoints RUNS (uses RUNS/NAME)") from error
         if checkpoint is not None and not Path(checkpoint).exists():
             raise FlatLandsDataError(checkpoint, f"no checkpoint folder for {spec.name}")
         planned.append(PlannedMethod(spec.name, checkpoint,

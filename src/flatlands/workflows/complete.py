@@ -182,7 +182,7 @@ def _build_method(task: CompleteTask) -> Any:
         options["device"] = task.device
     try:
         check_sampler_options(task.method, options)
-        return create_method(task.method, task.checkpoint, **options)
+        return create_method(task.method, task.checkpoint, conditioning="open", **options)
     except (KeyError, ValueError) as error:
         raise FlatLandsDataError("--method", str(error.args[0] if error.args else error)
                                  ) from error

@@ -117,6 +117,8 @@ class EndToEndConfig:
         floor: one of :data:`FLOOR_SOURCES`.
         frontend: the front end's settings.
         batch_size: observations per method call.
+        conditioning: what the methods are told is unobserved on both sides (``open``, the
+            default: ~O, as a robot has it; ``paper``: U = V & ~O).
     """
 
     build: BuildConfig
@@ -125,6 +127,7 @@ class EndToEndConfig:
     floor: str = "labels"
     frontend: FrontEndConfig = field(default_factory=FrontEndConfig)
     batch_size: int = 16
+    conditioning: str = "open"
 
     def __post_init__(self) -> None:
         if self.floor not in FLOOR_SOURCES:
@@ -139,7 +142,8 @@ class EndToEndConfig:
         return {"build": self.build.to_dict(),
                 "methods": [dataclasses.asdict(m) for m in self.methods],
                 "samples": self.samples, "floor": self.floor,
-                "frontend": self.frontend.to_dict(), "batch_size": self.batch_size}
+                "frontend": self.frontend.to_dict(), "batch_size": self.batch_size,
+                "conditioning": self.conditioning}
 
 
 # --------------------------------------------------------------------------- the pipeline
@@ -319,7 +323,7 @@ def run_end_to_end(config: EndToEndConfig, out: str | Path, *,
     for spec in config.methods:
         try:
             sources.append(method_source(spec.name, spec.checkpoint, config.samples,
-                                         config.build.seed))
+                                         config.build.seed, config.conditioning))
         except (KeyError, ValueError) as error:
             raise FlatLandsDataError(f"--methods {spec.name}", str(error).strip("'\"")) from None
 

@@ -1,0 +1,96 @@
+"""``flatlands models``: list the shipped models, or add a trained run to the zoo."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from flatlands.commands._common import POSITIVE_REAL
+from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.runner import load_summary
+from flatlands.observation import CONDITIONINGS
+from flatlands.zoo import ShippedModel, describe, ship_model, shipped_models, weights_megabytes
+
+SCORE_KEYS: tuple[tuple[str, str], ...] = (
+    ("iou", "iou"), ("umr", "umr"), ("f1", "f1"), ("mes", "mes"), ("iou_m", "iou_m"))
+"""Metric name in the index -> name in an evaluate summary's ID fidelity block."""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "models", help="list the shipped models (or ship a trained run)",
+        description="List the trained models that ship with flatlands: method, "
+        "conditioning, working resolution, parameters, training data and steps, scores. A "
+        "learned method given no --checkpoint uses the default one for its conditioning. "
+        "'flatlands models ship RUN --id ID ...' adds a training run to the zoo "
+        "(maintainers; see docs/models.md).",
+    )
+    parser.add_argument("action", nargs="?", choices=("list", "ship"), default="list")
+    parser.add_argument("run", nargs="?", default=None,
+                        help="ship: the training run or model folder")
+    parser.add_argument("--id", default=None, help="ship: the model's id (its folder name)")
+    parser.add_argument("--conditioning", choices=CONDITIONINGS, default=None,
+                        help="ship: the conditioning it was trained for (default: the run's)")
+    parser.add_argument("--data-description", default="", help="ship: the training data")
+    parser.add_argument("--train-minutes", type=POSITIVE_REAL, default=None,
+                        help="ship: wall time of the training")
+    parser.add_argument("--rebuild", action="append", default=[], metavar="COMMAND",
+                        help="ship: a command that rebuilds it (repeatable, in order)")
+    parser.add_argument("--score", action="append", default=[], metavar="NAME=EVAL",
+                        help="ship: a score from a flatlands evaluate output folder "
+                        "(repeatable), e.g. KTH=evals/unet_kth")
+    parser.add_argument("--member", action="append", default=[], metavar="RUN",
+                        help="ship: an ensemble member (repeatable; instead of RUN)")
+    parser.add_argument("--fp32", action="store_true", help="ship: keep float32 weights")
+    parser.add_argument("--not-default", action="store_true",
+                        help="ship: do not make it the default of its method and conditioning")
+    parser.set_defaults(func=run, _parser=parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.action == "ship":
+        return _ship(args)
+    models = shipped_models()
+    if not models:
+        print("no shipped models")
+        return 0
+    for model in models:
+        print(describe(model))
+    print(f"{len(models)} models, {weights_megabytes():.1f} MB of weights")
+    return 0
+
+
+def _scores(items: list[str]) -> dict[str, dict[str, float]]:
+    scores: dict[str, dict[str, float]] = {}
+    for item in items:
+        name, sep, folder = item.partition("=")
+        if not sep or not name:
+            raise FlatLandsDataError(f"--score {item}", "is not NAME=EVAL_FOLDER")
+        summary = load_summary(folder)
+        block = summary["fidelity"]["ID"] if summary["n_id"] else summary["fidelity"]["OOD"]
+        scores[name] = {key: round(float(block[source][0]), 4) for key, source in SCORE_KEYS
+                        if source in block}
+        scores[name]["n"] = int(summary["n"])
+    return scores
+
+
+def _ship(args: argparse.Namespace) -> int:
+    parser: argparse.ArgumentParser = args._parser
+    if not args.id or (args.run is None) == (not args.member):
+        parser.error("ship needs --id and exactly one of RUN and --member")
+    from flatlands.inference.model_folder import read_config
+
+    config = read_config(args.member[0] if args.member else args.run)
+    train = config.get("train") or {}
+    method = "lama_ensemble" if args.member else str(config["method"])
+    entry = ShippedModel(
+        id=args.id, method=method,
+        conditioning=args.conditioning or train.get("conditioning", "paper"),
+        resolution=int(config["resolution"]), parameters=0, dtype="",
+        data=args.data_description, steps=int(config.get("step") or train.get("steps", 0)),
+        train_minutes=args.train_minutes, rebuild=tuple(args.rebuild),
+        scores=_scores(args.score), default=not args.not_default)
+    shipped = ship_model(args.run, entry, fp16=not args.fp32,
+                         members=[Path(member) for member in args.member])
+    print(describe(shipped))
+    return 0
