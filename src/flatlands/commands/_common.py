@@ -89,14 +89,18 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_method_arguments(parser: argparse.ArgumentParser, required: bool,
-                         sweep: bool = False) -> None:
+                         sweep: bool = False, method_help: str | None = None,
+                         samples_default: int | None = 1, samples_help: str | None = None
+                         ) -> None:
     """``--method``, ``--checkpoint``, ``--samples``, ``--seed``, and the sampler options
     ``--steps`` / ``--guidance`` (several values each when ``sweep``)."""
     parser.add_argument("--method", required=required,
-                        help="registered method (flatlands methods)")
-    parser.add_argument("--checkpoint", default=None, help="model folder of a learned method")
-    parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=1,
-                        help="samples K per observation")
+                        help=method_help or "registered method (flatlands methods)")
+    parser.add_argument("--checkpoint", default=None,
+                        help="model folder or training run of a learned method (default: "
+                        "the shipped model for the conditioning, flatlands models)")
+    parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=samples_default,
+                        help=samples_help or "samples K per observation (default: 1)")
     parser.add_argument("--seed", type=SEED, default=0, help="run seed (default: 0)")
     many = {"nargs": "+"} if sweep else {}
     suffix = " (several values: one evaluation each and OUT/sweep.md)" if sweep else ""

@@ -9,7 +9,14 @@ from flatlands.commands._common import POSITIVE_REAL
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.runner import load_summary
 from flatlands.observation import CONDITIONINGS
-from flatlands.zoo import ShippedModel, describe, ship_model, shipped_models, weights_megabytes
+from flatlands.zoo import (
+    ShippedModel,
+    describe,
+    frame_default,
+    ship_model,
+    shipped_models,
+    weights_megabytes,
+)
 
 SCORE_KEYS: tuple[tuple[str, str], ...] = (
     ("iou", "iou"), ("umr", "umr"), ("f1", "f1"), ("mes", "mes"), ("iou_m", "iou_m"))
@@ -42,6 +49,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--member", action="append", default=[], metavar="RUN",
                         help="ship: an ensemble member (repeatable; instead of RUN)")
     parser.add_argument("--fp32", action="store_true", help="ship: keep float32 weights")
+    parser.add_argument("--frame-default", action="store_true",
+                        help="ship: the model of complete and demo without --method")
     parser.add_argument("--not-default", action="store_true",
                         help="ship: do not make it the default of its method and conditioning")
     parser.set_defaults(func=run, _parser=parser)
@@ -54,8 +63,9 @@ def run(args: argparse.Namespace) -> int:
     if not models:
         print("no shipped models")
         return 0
+    frame = frame_default()
     for model in models:
-        print(describe(model))
+        print(describe(model) + (" [complete/demo default]" if model == frame else ""))
     print(f"{len(models)} models, {weights_megabytes():.1f} MB of weights")
     return 0
 
@@ -91,6 +101,7 @@ def _ship(args: argparse.Namespace) -> int:
         train_minutes=args.train_minutes, rebuild=tuple(args.rebuild),
         scores=_scores(args.score), default=not args.not_default)
     shipped = ship_model(args.run, entry, fp16=not args.fp32,
-                         members=[Path(member) for member in args.member])
+                         members=[Path(member) for member in args.member],
+                         frame_default=args.frame_default)
     print(describe(shipped))
     return 0

@@ -43,8 +43,9 @@ class CompleteTask:
     Attributes:
         image: an RGB image, or a folder of them (batch mode).
         out: the output folder.
-        method: registered completion method; ``checkpoint`` its model folder.
-        samples: K completions per frame (>= 1).
+        method: registered completion method; ``checkpoint`` its model folder. None: the
+            shipped model for frames (:func:`flatlands.zoo.frame_default`).
+        samples: K completions per frame (>= 1; None: 4 for the shipped default, else 1).
         seed: run seed.
         steps, guidance: sampler settings (None: the method's defaults).
         depth: metric depth file (a folder in batch mode); None: Depth Pro estimates it.
@@ -61,8 +62,8 @@ class CompleteTask:
 
     image: str
     out: str
-    method: str
-    samples: int = 1
+    method: str | None = None
+    samples: int | None = None
     seed: int = 0
     checkpoint: str | None = None
     steps: int | None = None
@@ -391,9 +392,36 @@ def _run_batch(task: CompleteTask, folder: Path) -> int:
     return 2 if counts["error"] else 0
 
 
+DEFAULT_SAMPLES = 4
+"""K of ``flatlands complete`` with no ``--method`` (the shipped sampler's posterior)."""
+
+
+def resolve_method(task: CompleteTask) -> CompleteTask:
+    """``task`` with a method, a checkpoint and K: with no method, the shipped model for
+    frames (K = 4); a learned method with no checkpoint loads its shipped open model when
+    the method is built.
+
+    Raises:
+        FlatLandsDataError: no method given and none ships.
+    """
+    if task.method is not None:
+        return replace(task, samples=1 if task.samples is None else task.samples)
+    if task.checkpoint is not None:
+        raise FlatLandsDataError("--checkpoint", "needs --method (which method it is)")
+    from flatlands.zoo import frame_default
+
+    model = frame_default()
+    if model is None:
+        raise FlatLandsDataError("--method", "no shipped model for camera frames: give "
+                                 "--method (flatlands methods lists them)")
+    samples = DEFAULT_SAMPLES if task.samples is None else task.samples
+    return replace(task, method=model.method, checkpoint=str(model.folder), samples=samples)
+
+
 def complete(task: CompleteTask) -> int:
     """Run ``flatlands complete`` (module doc); the exit status: 0, or 2 when a batch frame
     had bad input."""
+    task = resolve_method(task)
     image = Path(task.image)
     if image.is_dir():
         return _run_batch(task, image)

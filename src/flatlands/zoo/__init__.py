@@ -123,6 +123,24 @@ def shipped_models(zoo: Path | None = None) -> list[ShippedModel]:
     return models
 
 
+def frame_default(zoo: Path | None = None) -> ShippedModel | None:
+    """The model ``flatlands complete`` and ``flatlands demo`` use with no ``--method``: the
+    index's ``frame_default`` (the best shipped open-conditioning sampler, chosen when it
+    was shipped), else the first open-conditioning default, else None."""
+    folder = ZOO_DIR if zoo is None else Path(zoo)
+    models = shipped_models(folder)
+    chosen = _index(folder).get("frame_default")
+    for model in models:
+        if model.id == chosen:
+            return model
+    return next((m for m in models if m.conditioning == "open" and m.default), None)
+
+
+def _index(folder: Path) -> dict[str, Any]:
+    path = folder / INDEX_FILE
+    return read_json(path) if path.is_file() else {"models": []}
+
+
 def default_model(method: str, conditioning: str = "paper", zoo: Path | None = None
                   ) -> ShippedModel | None:
     """The default shipped model of ``method`` for ``conditioning`` (None: none ships)."""
@@ -178,12 +196,14 @@ def _subfolder(files: Mapping[str, Any]) -> Any:
 
 
 def ship_model(run: str | Path | None, entry: ShippedModel, *, fp16: bool = True,
-               zoo: Path | None = None, members: Sequence[str | Path] = ()) -> ShippedModel:
+               zoo: Path | None = None, members: Sequence[str | Path] = (),
+               frame_default: bool = False) -> ShippedModel:
     """Write ``run``'s inference model into the zoo as ``entry.id`` and add it to the index.
 
     The folder holds only what inference loads (the sampling network; no discriminator, no
     online weights of an EMA run, no training state). A LaMa ensemble gives its
     ``members`` (model folders or runs) instead of ``run``, shipped as ``member_<i>``.
+    ``frame_default`` makes it the model of ``complete`` and ``demo`` without ``--method``.
 
     Returns:
         ``entry`` with ``parameters``, ``resolution`` and ``dtype`` taken from the model.
@@ -208,8 +228,11 @@ def ship_model(run: str | Path | None, entry: ShippedModel, *, fp16: bool = True
         models = [replace(model, default=False)
                   if (model.method, model.conditioning) == (shipped.method, shipped.conditioning)
                   else model for model in models]
+    index = {key: value for key, value in _index(folder).items() if key != "models"}
+    if frame_default:
+        index["frame_default"] = shipped.id
     atomic_write_json(folder / INDEX_FILE,
-                      {"models": [model.to_dict() for model in [*models, shipped]]})
+                      {**index, "models": [model.to_dict() for model in [*models, shipped]]})
     return shipped
 
 
@@ -237,6 +260,7 @@ __all__ = [
     "ShippedModel",
     "default_model",
     "describe",
+    "frame_default",
     "model_by_id",
     "ship_model",
     "shipped_models",
