@@ -188,6 +188,9 @@ BAD_INPUTS = {
     "rejected frame": ("wall", ["--intrinsics", *INTRINSICS], ["frame rejected"]),
     "negative outlier ratio": ("depth", ["--intrinsics", *INTRINSICS, "--outlier-std-ratio",
                                          "-1"], ["--outlier-std-ratio", "must be a number > 0"]),
+    "hub depth model offline": ("depth", ["--depth-model", "apple/DepthPro-hf-not-cached"],
+                                ["hub model apple/DepthPro-hf-not-cached",
+                                 "huggingface-cli download"]),
 }
 
 

@@ -173,10 +173,15 @@ def test_intrinsics_of_another_size_are_refused(fov_folder, rgb):
 
 
 def test_missing_or_incomplete_folders_are_refused(tmp_path):
-    for folder in (tmp_path / "absent", tmp_path, "apple/DepthPro-hf"):
+    for folder in (tmp_path / "absent", tmp_path):
         with pytest.raises(FlatLandsDataError, match="no Depth Pro model") as error:
             DepthProEstimator.from_folder(folder)
         assert error.value.where == str(folder)
+    # a hub id offline (HF_HUB_OFFLINE=1, conftest) with nothing cached: named, with the fix
+    with pytest.raises(FlatLandsDataError, match="cannot get the Depth Pro model") as error:
+        DepthProEstimator.from_folder("apple/DepthPro-hf-not-cached")
+    assert error.value.where == "hub model apple/DepthPro-hf-not-cached"
+    assert "huggingface-cli download apple/DepthPro-hf-not-cached" in str(error.value)
     (tmp_path / "config.json").write_text(tiny_config().to_json_string())
     with pytest.raises(FlatLandsDataError, match="no weight file"):
         DepthProEstimator.from_folder(tmp_path)

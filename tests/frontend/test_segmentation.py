@@ -135,7 +135,7 @@ def test_a_model_without_a_floor_label_is_refused(tmp_path):
 
 def test_missing_or_empty_folders_are_refused(tmp_path):
     transformers()
-    for folder in (tmp_path / "absent", tmp_path, "nvidia/segformer-b0-finetuned-ade-512-512"):
+    for folder in (tmp_path / "absent", tmp_path):  # a hub id: test_a_hub_id_offline_...
         with pytest.raises(FlatLandsDataError, match="no SegFormer model") as error:
             SegFormerFloorSegmenter.from_folder(folder)
         assert error.value.where == str(folder)
@@ -240,3 +240,33 @@ def test_config_is_checked():
         GeometricFloorConfig(max_normal_angle_deg=90.0)
     with pytest.raises(ValueError, match="voxel_m"):
         GeometricFloorConfig(voxel_m=0.0)
+
+
+# ---------------------------------------------------------------- hub ids
+def test_a_hub_id_loads_the_snapshot_huggingface_hub_gives(segformer_folder, monkeypatch):
+    huggingface_hub = pytest.importorskip("huggingface_hub")
+    asked = []
+
+    def snapshot(repo_id, allow_patterns=None, **kwargs):  # what an online machine returns
+        asked.append((repo_id, tuple(allow_patterns)))
+        return str(segformer_folder)
+
+    monkeypatch.setattr(huggingface_hub, "snapshot_download", snapshot)
+    segmenter = SegFormerFloorSegmenter.from_folder("nvidia/segformer-tiny-test")
+    assert segmenter.folder == segformer_folder and segmenter.floor_ids == (FLOOR_ID,)
+    assert asked[0][0] == "nvidia/segformer-tiny-test"
+    assert "*.safetensors" in asked[0][1] and not any("bin" in p for p in asked[0][1])
+
+
+def test_a_hub_id_offline_is_one_error_naming_it_and_the_way_out(tmp_path, monkeypatch):
+    pytest.importorskip("huggingface_hub")
+    from flatlands.errors import FlatLandsDataError
+    from flatlands.frontend.image_ops import is_hub_id
+
+    assert is_hub_id("apple/DepthPro-hf") and not is_hub_id(str(tmp_path))
+    assert not is_hub_id("no_slash") and not is_hub_id("a/b/c")
+    with pytest.raises(FlatLandsDataError) as error:  # HF_HUB_OFFLINE=1 (conftest): no cache
+        SegFormerFloorSegmenter.from_folder("nvidia/segformer-never-cached-xyz")
+    message = str(error.value)
+    assert "nvidia/segformer-never-cached-xyz" in message
+    assert "huggingface-cli download nvidia/segformer-never-cached-xyz --local-dir" in message

@@ -12,6 +12,7 @@ from flatlands.commands._common import (
     add_method_arguments,
     add_outlier_argument,
 )
+from flatlands.frontend.image_ops import DEFAULT_DEPTH_MODEL, DEFAULT_SEG_MODEL
 from flatlands.workflows.complete import CompleteTask, complete
 
 
@@ -40,10 +41,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="floor pixels from SegFormer (needs --seg-model) or from the "
                         "depth's dominant horizontal plane (default: geometric with --depth, "
                         "segformer otherwise)")
-    parser.add_argument("--depth-model", default=None, metavar="DIR",
-                        help="Depth Pro model folder (needed without --depth)")
-    parser.add_argument("--seg-model", default=None, metavar="DIR",
-                        help="SegFormer model folder (needed with --floor segformer)")
+    parser.add_argument("--depth-model", default=None, metavar="DIR|ID",
+                        help="Depth Pro: a model folder or a hub id, fetched when online "
+                        f"(e.g. {DEFAULT_DEPTH_MODEL}; needed without --depth)")
+    parser.add_argument("--seg-model", default=None, metavar="DIR|ID",
+                        help="SegFormer: a model folder or a hub id, fetched when online "
+                        f"(e.g. {DEFAULT_SEG_MODEL}; needed with --floor segformer)")
     add_method_arguments(parser, required=False, samples_default=None,
                          method_help="registered method (default: the shipped model for "
                          "camera frames, flatlands models)",

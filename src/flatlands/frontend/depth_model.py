@@ -27,11 +27,11 @@ from flatlands.errors import FlatLandsDataError
 from flatlands.frontend.image_ops import (
     Preprocessing,
     load_pretrained,
-    model_folder,
     normalize,
     read_model_config,
     read_preprocessing,
     resize,
+    resolve_model_source,
     to_tensor,
 )
 from flatlands.frontend.intrinsics import Intrinsics
@@ -102,7 +102,8 @@ class DepthProEstimator:
         cls, folder: str | Path, device: str | torch.device = "cpu"
     ) -> DepthProEstimator:
         """Load a saved ``DepthProForDepthEstimation`` (``config.json`` + weights) from a
-        local folder; nothing is downloaded.
+        local folder, or from a hub id (e.g. :data:`DEFAULT_DEPTH_MODEL`) fetched by
+        ``huggingface_hub`` (:func:`resolve_model_source`).
 
         The input size is :func:`depth_pro_input_size` of the config, normalisation mean
         and std 0.5; a ``preprocessor_config.json`` in the folder overrides all three.
@@ -111,7 +112,7 @@ class DepthProEstimator:
             FlatLandsDataError: naming the folder, when it lacks the files, holds another
                 kind of model, or cannot be loaded.
         """
-        path = model_folder(folder, "Depth Pro")
+        path = resolve_model_source(folder, "Depth Pro")
         config = read_model_config(path, "depth_pro", "Depth Pro")
         model = load_pretrained(path, "DepthProForDepthEstimation", config, "Depth Pro")
         default = Preprocessing(depth_pro_input_size(config), DEPTH_PRO_MEAN, DEPTH_PRO_STD)

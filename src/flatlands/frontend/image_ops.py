@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -101,6 +103,58 @@ def model_folder(folder: str | Path, model_name: str) -> Path:
         )
     return path
 
+
+
+HUB_ID = re.compile(r"[A-Za-z0-9][\w.-]*/[\w.-]+")
+"""A Hugging Face hub model id, ``owner/name``."""
+
+HUB_FILES: tuple[str, ...] = ("config.json", "preprocessor_config.json", "*.safetensors",
+                              "*.safetensors.index.json")
+"""What is fetched of a hub model (no PyTorch pickles)."""
+
+DEFAULT_DEPTH_MODEL = "apple/DepthPro-hf"
+"""The documented hub id of Depth Pro (``--depth-model``)."""
+
+DEFAULT_SEG_MODEL = "nvidia/segformer-b5-finetuned-ade-640-640"
+"""The documented hub id of SegFormer-B5 trained on ADE20K (``--seg-model``)."""
+
+
+def is_hub_id(source: str | Path) -> bool:
+    """Whether ``source`` names a hub model rather than a local folder: it is no existing
+    path and reads ``owner/name``."""
+    return not Path(source).exists() and HUB_ID.fullmatch(str(source)) is not None
+
+
+def resolve_model_source(source: str | Path, model_name: str) -> Path:
+    """The local model folder of ``source``: the folder itself, or for a hub id the
+    snapshot ``huggingface_hub`` downloads (or finds in its cache) of its config,
+    preprocessor config and safetensors weights.
+
+    Raises:
+        FlatLandsDataError: naming the folder or the id: a folder without the model files,
+            or a hub model that cannot be fetched (offline, unknown id), with how to get
+            the folder on a machine that is online.
+    """
+    if not is_hub_id(source):
+        return model_folder(source, model_name)
+    try:
+        from huggingface_hub import snapshot_download
+        from huggingface_hub.errors import HfHubHTTPError
+    except ImportError as error:
+        raise FlatLandsDataError(f"hub model {source}", f"{model_name} from the hub needs "
+                                 "huggingface_hub: pip install 'flatlands[frontend]'") from error
+    offline = os.environ.get("HF_HUB_OFFLINE", "").lower() not in ("", "0", "false", "no")
+    try:  # the environment is read now: huggingface_hub reads it once, when imported
+        folder = snapshot_download(repo_id=str(source), allow_patterns=list(HUB_FILES),
+                                   local_files_only=offline)
+    except (OSError, ValueError, HfHubHTTPError) as error:
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else ""
+        raise FlatLandsDataError(
+            f"hub model {source}", f"cannot get the {model_name} model ({type(error).__name__}"
+            f"{': ' + reason if reason else ''}); offline, download it on a machine that is "
+            f"online with `huggingface-cli download {source} --local-dir DIR` and pass DIR"
+        ) from error
+    return model_folder(folder, model_name)
 
 @dataclass(frozen=True)
 class Preprocessing:

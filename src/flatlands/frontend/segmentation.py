@@ -31,12 +31,12 @@ from flatlands.frontend.geometry import (
 from flatlands.frontend.image_ops import (
     Preprocessing,
     load_pretrained,
-    model_folder,
     normalize,
     read_model_config,
     read_preprocessing,
     resize,
     resize_logits,
+    resolve_model_source,
     to_tensor,
 )
 from flatlands.frontend.intrinsics import Intrinsics
@@ -98,7 +98,8 @@ class SegFormerFloorSegmenter:
         cls, folder: str | Path, device: str | torch.device = "cpu"
     ) -> SegFormerFloorSegmenter:
         """Load a saved ``SegformerForSemanticSegmentation`` (``config.json`` + weights)
-        from a local folder; nothing is downloaded.
+        from a local folder, or from a hub id (e.g. :data:`DEFAULT_SEG_MODEL`) fetched by
+        ``huggingface_hub`` (:func:`resolve_model_source`).
 
         Input 512 x 512 with ImageNet mean and std unless the folder's
         ``preprocessor_config.json`` says otherwise.
@@ -108,7 +109,7 @@ class SegFormerFloorSegmenter:
                 kind of model, cannot be loaded, or has no "floor" class (the message lists
                 the labels).
         """
-        path = model_folder(folder, "SegFormer")
+        path = resolve_model_source(folder, "SegFormer")
         config = read_model_config(path, "segformer", "SegFormer")
         try:
             floor_ids = floor_class_ids(config.id2label)

@@ -52,7 +52,7 @@ class CompleteTask:
         depth_scale: stored depth units per metre (16-bit PNG depth).
         intrinsics: pinhole ``(fx, fy, cx, cy)`` in pixels.
         floor: ``segformer`` or ``geometric`` (None: geometric with a depth, else segformer).
-        depth_model, seg_model: Depth Pro / SegFormer model folders.
+        depth_model, seg_model: Depth Pro / SegFormer model folders or hub ids.
         range_m: radius of the valid disc around the camera, metres (None: the whole map).
         outlier_std_ratio: the front end's outlier rule (None: the paper's).
         device: where the models run (None: CUDA when available).
@@ -165,9 +165,12 @@ def _check_arguments(task: CompleteTask, floor: str) -> None:
                                              "(or --depth-model to estimate them)")
     if floor == "segformer" and task.seg_model is None:
         raise FlatLandsDataError(task.image, "--floor segformer needs --seg-model DIR")
+    from flatlands.frontend.image_ops import is_hub_id
+
     for option, folder in (("--depth-model", task.depth_model), ("--seg-model", task.seg_model)):
-        if folder is not None and not Path(folder).is_dir():
-            raise FlatLandsDataError(folder, f"{option} folder not found")
+        if folder is not None and not Path(folder).is_dir() and not is_hub_id(folder):
+            raise FlatLandsDataError(folder, f"{option} folder not found (give a model folder "
+                                     "or a hub id such as owner/name)")
     if task.checkpoint is not None and not Path(task.checkpoint).exists():
         raise FlatLandsDataError(task.checkpoint, "--checkpoint not found")
 
