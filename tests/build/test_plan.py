@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter
+from pathlib import Path
 
 import pytest
 
@@ -11,6 +12,7 @@ from flatlands.build.plan import (
     assign_splits,
     enumerate_scenes,
     parse_shard,
+    read_split_file,
     shard_of,
     split_sequence,
 )
@@ -79,3 +81,38 @@ def test_enumerate_files_and_procedural(tmp_path):
         enumerate_scenes("rosmap", tmp_path / "b")
     with pytest.raises(FlatLandsDataError, match="--scenes"):
         enumerate_scenes("procedural", None)
+
+
+def test_a_split_file_fixes_the_splits_it_names_and_the_rule_splits_the_rest(tmp_path):
+    specs = _specs("A", 10)
+    path = tmp_path / "splits.txt"
+    path.write_text("# halves\nA_0 test   # a comment\n\nA_1 train\nA_2 val\n")
+    fixed = read_split_file(path)
+    assert fixed == {"A_0": "test", "A_1": "train", "A_2": "val"}
+    splits = assign_splits(specs, seed=3, fixed=fixed)
+    assert {group: splits[group] for group in fixed} == fixed
+    rest = Counter(split for group, split in splits.items() if group not in fixed)
+    assert rest == Counter(split_sequence(7))  # the 7 others, cut 80/10/10 as usual
+    assert splits == assign_splits(list(reversed(specs)), seed=3, fixed=fixed)
+    with pytest.raises(ValueError, match="does not have: B_9"):
+        assign_splits(specs, fixed={"B_9": "train"})
+
+
+@pytest.mark.parametrize(("text", "rule"), [
+    ("A_0 training\n", "SCENE SPLIT"), ("A_0\n", "SCENE SPLIT"),
+    ("A_0 test extra\n", "SCENE SPLIT"), ("A_0 test\nA_0 train\n", "listed twice")])
+def test_a_bad_split_file_names_the_line(tmp_path, text, rule):
+    path = tmp_path / "splits.txt"
+    path.write_text(text)
+    with pytest.raises(FlatLandsDataError, match=rule) as error:
+        read_split_file(path)
+    assert error.value.where.startswith(f"{path}:")
+
+
+def test_the_shipped_ipa_split_file_halves_the_ipa_maps():
+    path = Path(__file__).resolve().parents[2] / "docs" / "splits" / "ipa_halves.txt"
+    splits = read_split_file(path)
+    assert len(splits) == 20 and Counter(splits.values()) == {"train": 10, "test": 10}
+    for kind in ("Freiburg", "lab_", "office_"):  # each half holds every kind of building
+        assert {split for name, split in splits.items() if name.startswith(kind)} == {
+            "train", "test"}

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -118,13 +118,29 @@ def _order(seed: int, group: str) -> str:
 
 
 def assign_splits(specs: Sequence[SceneSpec], *, seed: int = 0,
-                  ood_sources: Sequence[str] = ()) -> dict[str, str]:
+                  ood_sources: Sequence[str] = (),
+                  fixed: Mapping[str, str] | None = None) -> dict[str, str]:
     """Split of every scene group: ``{group: "train" | "val" | "test"}``.
 
     Per source, groups are ordered by a seeded hash and cut 80/10/10 (counts rounded so
     the three add up; with 3 or more groups each split gets at least one). Groups of an
-    OOD source all go to test.
+    OOD source all go to test. Groups in ``fixed`` (group -> split, a split file) get
+    their split from it; the others are cut as above.
+
+    Raises:
+        ValueError: ``fixed`` names a group that no spec has, or a split that is not
+            train, val or test.
     """
+    fixed = dict(fixed or {})
+    known = {spec.group for spec in specs}
+    unknown = sorted(set(fixed) - known)
+    if unknown:
+        raise ValueError(f"the split file names scenes the input does not have: "
+                         f"{', '.join(unknown[:5])}" + (" ..." if len(unknown) > 5 else ""))
+    bad = sorted({split for split in fixed.values() if split not in SPLIT_NAMES})
+    if bad:
+        raise ValueError(f"splits must be one of {', '.join(SPLIT_NAMES)}, got {bad}")
+    specs = [spec for spec in specs if spec.group not in fixed]
     by_source: dict[str, list[str]] = {}
     for spec in specs:
         groups = by_source.setdefault(spec.source, [])
@@ -138,6 +154,38 @@ def assign_splits(specs: Sequence[SceneSpec], *, seed: int = 0,
         ordered = sorted(groups, key=lambda group: _order(seed, group))
         for group, split in zip(ordered, split_sequence(len(ordered)), strict=True):
             splits[group] = split
+    splits.update(fixed)
+    return splits
+
+
+SPLIT_NAMES: tuple[str, ...] = ("train", "val", "test")
+"""The splits a build assigns."""
+
+
+def read_split_file(path: str | Path) -> dict[str, str]:
+    """A split file: one ``SCENE SPLIT`` pair per line (the scene's group, e.g. a map's
+    file stem; ``#`` starts a comment).
+
+    Raises:
+        FlatLandsDataError: naming the file and line, for a missing file, a line that is
+            not two words, a split that is not train, val or test, or a scene listed twice.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as error:
+        raise FlatLandsDataError(path, f"cannot read the split file ({error})") from error
+    splits: dict[str, str] = {}
+    for number, line in enumerate(lines, start=1):
+        words = line.split("#", 1)[0].split()
+        if not words:
+            continue
+        if len(words) != 2 or words[1] not in SPLIT_NAMES:
+            raise FlatLandsDataError(f"{path}:{number}", f"expected 'SCENE SPLIT' with SPLIT "
+                                     f"one of {', '.join(SPLIT_NAMES)}, got {line.strip()!r}")
+        if words[0] in splits:
+            raise FlatLandsDataError(f"{path}:{number}", f"scene {words[0]!r} listed twice")
+        splits[words[0]] = words[1]
     return splits
 
 

@@ -61,6 +61,8 @@ class BuildConfig:
         ood_sources: sources sent wholly to the test split.
         source_options: keyword options of the scene loader (e.g. ``axis_transform``).
         synthesis: camera, visibility, acceptance and filter settings.
+        fixed_splits: scene group -> split, from a split file (``--split-file``); the
+            other groups are split by the seeded 80/10/10 rule.
     """
 
     kind: str
@@ -71,13 +73,17 @@ class BuildConfig:
     ood_sources: tuple[str, ...] = ()
     source_options: dict[str, Any] = field(default_factory=dict)
     synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
+    fixed_splits: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-able settings (saved as ``OUT/.build/config.json``)."""
+        """JSON-able settings (saved as ``OUT/.build/config.json``; ``fixed_splits`` only
+        when given, so earlier build folders resume)."""
         values = asdict(self)
         values["path"] = str(Path(self.path).resolve()) if self.path else None
         values["ood_sources"] = list(self.ood_sources)
         values["synthesis"] = self.synthesis.to_dict()
+        if not self.fixed_splits:
+            del values["fixed_splits"]
         return values
 
 
@@ -257,7 +263,11 @@ def build(
     out = Path(out)
     specs = enumerate_scenes(config.kind, config.path, scenes=config.scenes, seed=config.seed,
                              source=config.source)
-    splits = assign_splits(specs, seed=config.seed, ood_sources=config.ood_sources)
+    try:
+        splits = assign_splits(specs, seed=config.seed, ood_sources=config.ood_sources,
+                               fixed=config.fixed_splits)
+    except ValueError as error:
+        raise FlatLandsDataError("--split-file", str(error)) from error
     source_config(config, specs[0].source)  # a bad option fails here, not once per scene
     out.mkdir(parents=True, exist_ok=True)
     _check_config(out, config.to_dict())

@@ -8,7 +8,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from flatlands.build.plan import SOURCE_KINDS, parse_shard
+from flatlands.build.plan import SOURCE_KINDS, parse_shard, read_split_file
 from flatlands.build.runner import BuildConfig, build
 from flatlands.commands._common import COUNT, POSITIVE_INT, POSITIVE_REAL, SEED
 from flatlands.errors import FlatLandsDataError
@@ -49,6 +49,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="camera poses tried per scene at most (default: 500)")
     parser.add_argument("--supersampling", type=POSITIVE_INT, default=None,
                         help="synthesis supersampling factor s (default: 4)")
+    parser.add_argument("--split-file", default=None, metavar="FILE",
+                        help="fixed splits: one 'SCENE SPLIT' line per scene (a map's or "
+                        "mesh's file stem; train, val or test); other scenes are split "
+                        "80/10/10 as usual")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -66,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
         kind=args.kind, path=args.path, scenes=args.scenes, seed=args.seed,
         source=args.source_name, ood_sources=tuple(args.ood_source), source_options=options,
         synthesis=dataclasses.replace(SynthesisConfig(), **synthesis),
+        fixed_splits=read_split_file(args.split_file) if args.split_file else {},
     )
 
     def report(marker: dict) -> None:

@@ -168,7 +168,8 @@ def pipeline_observations(config: BuildConfig) -> Iterator[SceneObservations]:
     """
     specs = enumerate_scenes(config.kind, config.path, scenes=config.scenes, seed=config.seed,
                              source=config.source)
-    splits = assign_splits(specs, seed=config.seed, ood_sources=config.ood_sources)
+    splits = assign_splits(specs, seed=config.seed, ood_sources=config.ood_sources,
+                           fixed=config.fixed_splits)
     source_config(config, specs[0].source)  # a bad option fails here, not once per scene
     for spec in specs:
         try:
