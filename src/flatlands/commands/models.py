@@ -13,6 +13,7 @@ from flatlands.zoo import (
     ShippedModel,
     describe,
     frame_default,
+    render_card,
     ship_model,
     shipped_models,
     weights_megabytes,
@@ -32,7 +33,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "'flatlands models ship RUN --id ID ...' adds a training run to the zoo "
         "(maintainers; see docs/models.md).",
     )
-    parser.add_argument("action", nargs="?", choices=("list", "ship"), default="list")
+    parser.add_argument("action", nargs="?", choices=("list", "ship", "card"), default="list",
+                        help="list (default), ship a run, or print the model card's "
+                        "generated part (docs/models.md)")
     parser.add_argument("run", nargs="?", default=None,
                         help="ship: the training run or model folder")
     parser.add_argument("--id", default=None, help="ship: the model's id (its folder name)")
@@ -43,9 +46,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="ship: wall time of the training")
     parser.add_argument("--rebuild", action="append", default=[], metavar="COMMAND",
                         help="ship: a command that rebuilds it (repeatable, in order)")
-    parser.add_argument("--score", action="append", default=[], metavar="NAME=EVAL",
-                        help="ship: a score from a flatlands evaluate output folder "
-                        "(repeatable), e.g. KTH=evals/unet_kth")
+    parser.add_argument("--score", action="append", default=[], metavar="NAME=EVAL[@BASE]",
+                        help="ship: a score from a flatlands evaluate output folder, with "
+                        "All-Floor's on the same observations after @ (repeatable), e.g. "
+                        "'KTH (open)=evals/unet/kth-open@evals/all_floor/kth-open'")
     parser.add_argument("--member", action="append", default=[], metavar="RUN",
                         help="ship: an ensemble member (repeatable; instead of RUN)")
     parser.add_argument("--fp32", action="store_true", help="ship: keep float32 weights")
@@ -59,6 +63,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.action == "ship":
         return _ship(args)
+    if args.action == "card":
+        print(render_card(shipped_models()))
+        return 0
     models = shipped_models()
     if not models:
         print("no shipped models")
@@ -70,17 +77,33 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fidelity(folder: str) -> tuple[dict[str, float], int]:
+    summary = load_summary(folder)
+    block = summary["fidelity"]["ID"] if summary["n_id"] else summary["fidelity"]["OOD"]
+    values = {key: round(float(block[source][0]), 4) for key, source in SCORE_KEYS
+              if source in block and block[source][0] == block[source][0]}  # not NaN
+    return values, int(summary["n"])
+
+
 def _scores(items: list[str]) -> dict[str, dict[str, float]]:
+    """``NAME=EVAL[@BASELINE]`` items -> scores; with a baseline (All-Floor's evaluation
+    on the same observations) also ``all_floor_iou`` and ``error_removed`` =
+    1 - (1 - IoU) / (1 - IoU_all_floor)."""
     scores: dict[str, dict[str, float]] = {}
     for item in items:
-        name, sep, folder = item.partition("=")
+        name, sep, folders = item.partition("=")
         if not sep or not name:
-            raise FlatLandsDataError(f"--score {item}", "is not NAME=EVAL_FOLDER")
-        summary = load_summary(folder)
-        block = summary["fidelity"]["ID"] if summary["n_id"] else summary["fidelity"]["OOD"]
-        scores[name] = {key: round(float(block[source][0]), 4) for key, source in SCORE_KEYS
-                        if source in block}
-        scores[name]["n"] = int(summary["n"])
+            raise FlatLandsDataError(f"--score {item}", "is not NAME=EVAL_FOLDER[@BASELINE]")
+        folder, _, baseline = folders.partition("@")
+        values, count = _fidelity(folder)
+        if baseline:
+            base, base_count = _fidelity(baseline)
+            if base_count != count:
+                raise FlatLandsDataError(f"--score {item}", f"the baseline scored {base_count} "
+                                         f"observations, the model {count}")
+            values["all_floor_iou"] = base["iou"]
+            values["error_removed"] = round(1 - (1 - values["iou"]) / (1 - base["iou"]), 4)
+        scores[name] = {**values, "n": count}
     return scores
 
 
