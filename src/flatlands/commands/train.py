@@ -15,6 +15,7 @@ from flatlands.commands._common import (
     SEED,
     add_conditioning_argument,
 )
+from flatlands.io.data import open_combined, parse_weighted
 from flatlands.methods.lama_ensemble import MEMBER_METHOD, MEMBER_SEEDS
 from flatlands.training.config import TrainConfig
 from flatlands.training.loop import build_objective, train
@@ -41,7 +42,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--method", required=True,
                         help="unet, pconv_unet, lama, lama_ensemble, diffusion, flow_matching, "
                         "fm_xattn")
-    parser.add_argument("--data", required=True, help="release folder, zip or packed store")
+    parser.add_argument("--data", required=True, action="append", metavar="DATA[*N]",
+                        help="release folder, zip or packed store; repeat the flag to train "
+                        "on several (DATA*N counts one N times, e.g. a small real set)")
     parser.add_argument("--preset", choices=("cpu", "paper"), default="cpu",
                         help="cpu: 64 x 64, small widths, few thousand steps; paper: 256 x 256, "
                         "batch 64, 300k steps (default: cpu)")
@@ -93,6 +96,13 @@ def model_overrides(items: list[str]) -> dict[str, Any]:
     return values
 
 
+def _data(items: list[str]) -> Any:
+    """One path as given (each split opened on its own), or several combined."""
+    if len(items) == 1 and parse_weighted(items[0])[1] == 1:
+        return items[0]
+    return open_combined(items)
+
+
 def _is_main_process() -> bool:
     return int(os.environ.get("RANK", "0")) == 0
 
@@ -100,7 +110,7 @@ def _is_main_process() -> bool:
 def _train_one(config: TrainConfig, args: argparse.Namespace, out: Path) -> dict[str, Any]:
     if _is_main_process():
         print(f"training {config.method} into {out}\n{config}", flush=True)
-    summary = train(config, args.data, out, progress=not args.quiet, device=args.device)
+    summary = train(config, _data(args.data), out, progress=not args.quiet, device=args.device)
     if _is_main_process():
         print(json.dumps({key: summary[key] for key in
                           ("steps", "start_step", "best_step", "best_val_micro_iou",
@@ -126,6 +136,6 @@ def run(args: argparse.Namespace) -> int:
     if not ensemble:
         _train_one(config, args, Path(args.out))
         return 0
-    train_ensemble(config, args.data, args.out,
+    train_ensemble(config, _data(args.data), args.out,
                    lambda member, folder: _train_one(member, args, folder))
     return 0

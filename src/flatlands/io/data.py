@@ -259,3 +259,68 @@ def open_observations(
         str(path), "neither a FlatLands store (no manifest.json) nor a release folder or "
                    "zip archive"
     )
+
+
+class CombinedObservations:
+    """Several data sets read as one sequence (e.g. procedural scenes and the training
+    half of a real building set), each repeated ``weight`` times so a small one is not
+    drowned: part ``i`` contributes its observations ``weight_i`` times in a row.
+
+    Gives ``len``, ``obs[i]``, iteration, ``.entries``, ``.errors`` and ``.ood_sources``
+    like :func:`open_observations` (each part keeps its own OOD rule).
+
+    Args:
+        parts: ``(observations, weight)`` pairs, ``weight >= 1``.
+    """
+
+    def __init__(self, parts: Iterable[tuple[Observations, int]]) -> None:
+        self.parts = [(observations, int(weight)) for observations, weight in parts]
+        if not self.parts or any(weight < 1 for _, weight in self.parts):
+            raise ValueError("need at least one part, each with a weight >= 1")
+        self._index: list[tuple[int, int]] = [
+            (part, position)
+            for part, (observations, weight) in enumerate(self.parts)
+            for _ in range(weight) for position in range(len(observations))]
+        self.entries = [self.parts[part][0].entries[position] for part, position in self._index]
+        self.errors = [error for observations, _ in self.parts
+                       for error in getattr(observations, "errors", [])]
+        self.ood_sources = tuple(dict.fromkeys(
+            name for observations, _ in self.parts for name in observations.ood_sources))
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def __getitem__(self, index: int) -> Observation:
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"observation {index} out of range for {len(self)}")
+        part, position = self._index[index]
+        return self.parts[part][0][position]
+
+    def __iter__(self) -> Iterator[Observation]:
+        return (self[index] for index in range(len(self)))
+
+
+def parse_weighted(text: str) -> tuple[str, int]:
+    """``PATH`` or ``PATH*N`` (repeat the data set N times) -> ``(PATH, N)``.
+
+    Raises:
+        FlatLandsDataError: ``N`` is not a positive integer.
+    """
+    path, star, count = text.rpartition("*")
+    if not star:
+        return text, 1
+    if not count.isdigit() or int(count) < 1:
+        raise FlatLandsDataError(text, "a weighted data set is PATH*N with N a positive "
+                                 "integer")
+    return path, int(count)
+
+
+def open_combined(items: Iterable[str], *, skip_invalid: bool = False
+                  ) -> Observations | CombinedObservations:
+    """One data set for ``PATH[*N]`` items: the one data set itself, or their
+    :class:`CombinedObservations` (each opened whole; splits are chosen later)."""
+    parsed = [parse_weighted(item) for item in items]
+    if len(parsed) == 1 and parsed[0][1] == 1:
+        return open_observations(parsed[0][0], skip_invalid=skip_invalid)
+    return CombinedObservations((open_observations(path, skip_invalid=skip_invalid), weight)
+                                for path, weight in parsed)
