@@ -1,5 +1,5 @@
 """``flatlands demo`` (no input at all) and ``flatlands complete`` with no ``--method`` (the
-shipped model for camera frames, K = 4)."""
+shipped model for camera frames; K = 4 for a sampler, 1 for a deterministic model)."""
 
 from __future__ import annotations
 
@@ -60,13 +60,16 @@ def test_demo_writes_every_output_and_is_deterministic(tmp_path, capsys):
     assert main(["demo", "--out", str(out), "--method", "nn_propagation"]) == 2  # exists
 
 
-def test_demo_without_a_method_uses_the_shipped_model_with_four_samples(tiny_zoo, tmp_path):
+def test_demo_without_a_method_uses_the_shipped_model(tiny_zoo, tmp_path):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["method"] == "unet" and summary["samples"] == 4
+    assert summary["method"] == "unet" and summary["samples"] == 1  # deterministic: K = 1
     assert Path(summary["checkpoint"]) == tiny_zoo / "unet-tiny"
-    assert Image.open(out / "demo.png").size == (9 * GRID_SIZE, GRID_SIZE + 16)
+    assert Image.open(out / "demo.png").size == (6 * GRID_SIZE, GRID_SIZE + 16)
+    out4 = tmp_path / "demo4"
+    assert main(["demo", "--out", str(out4), "-K", "4"]) == 0
+    assert Image.open(out4 / "demo.png").size == (9 * GRID_SIZE, GRID_SIZE + 16)
 
 
 def test_no_method_and_nothing_shipped_is_a_named_error(tmp_path, monkeypatch, capsys):
@@ -85,6 +88,6 @@ def test_complete_with_no_method_runs_on_the_nyu_frame(tiny_zoo, tmp_path):
                  *(str(camera[key]) for key in ("fx", "fy", "cx", "cy")),
                  "--out", str(out), "--quiet"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["method"] == "unet" and summary["samples"] == 4
+    assert summary["method"] == "unet" and summary["samples"] == 1
     assert Path(summary["checkpoint"]) == tiny_zoo / "unet-tiny"
-    assert all((out / f"sample_{k}.png").is_file() for k in range(4))
+    assert (out / "sample_0.png").is_file()

@@ -159,7 +159,7 @@ def test_models_command_lists_and_ships_with_scores(empty_zoo, tmp_path, capsys)
     assert main(["models"]) == 0
     printed = capsys.readouterr().out
     assert "unet-cli: unet, open conditioning, 32 x 32" in printed and "[default]" in printed
-    assert f"iou {iou:.3f}" in printed
+    assert f"tiny IoU {iou:.3f}" in printed
     entry = zoo.model_by_id("unet-cli")
     assert entry.scores["tiny"]["iou"] == pytest.approx(iou, abs=1e-4)
     assert entry.rebuild == ("flatlands train x",) and entry.steps == 123

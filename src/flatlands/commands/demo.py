@@ -13,7 +13,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "demo", help="the whole chain with no input: render, observe, complete",
         description="Generate a procedural scene, render one camera frame in it (depth and "
         "floor labels), turn it into the observed floor map with the front end and complete "
-        "it (default: the shipped model for camera frames, K = 4). OUT gets the outputs of "
+        "it (default: the shipped model for camera frames; K = 4 for a sampler). OUT gets the "
+        "outputs of "
         f"flatlands complete plus OUT/{DEMO_FILE} (depth, evidence, samples, probability, "
         "variance, ground truth) and the samples' IoU against the ground truth in "
         "summary.json.",
@@ -25,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="registered method (default: the shipped model for frames)")
     parser.add_argument("--checkpoint", default=None, help="its model folder or run")
     parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=None,
-                        help="samples K (default: 4 with the shipped model, else 1)")
+                        help="samples K (default: 4 with a shipped sampler, else 1)")
     parser.add_argument("--overwrite", action="store_true", help="replace OUT")
     parser.set_defaults(func=run)
 

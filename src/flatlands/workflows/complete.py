@@ -45,7 +45,8 @@ class CompleteTask:
         out: the output folder.
         method: registered completion method; ``checkpoint`` its model folder. None: the
             shipped model for frames (:func:`flatlands.zoo.frame_default`).
-        samples: K completions per frame (>= 1; None: 4 for the shipped default, else 1).
+        samples: K completions per frame (>= 1; None: 4 for a shipped default sampler,
+            else 1).
         seed: run seed.
         steps, guidance: sampler settings (None: the method's defaults).
         depth: metric depth file (a folder in batch mode); None: Depth Pro estimates it.
@@ -396,13 +397,14 @@ def _run_batch(task: CompleteTask, folder: Path) -> int:
 
 
 DEFAULT_SAMPLES = 4
-"""K of ``flatlands complete`` with no ``--method`` (the shipped sampler's posterior)."""
+"""K of ``flatlands complete`` with no ``--method`` when the shipped model for frames is a
+sampler (its posterior; a deterministic model gives one completion)."""
 
 
 def resolve_method(task: CompleteTask) -> CompleteTask:
     """``task`` with a method, a checkpoint and K: with no method, the shipped model for
-    frames (K = 4); a learned method with no checkpoint loads its shipped open model when
-    the method is built.
+    frames (K = 4 for a sampler, 1 for a deterministic model); a learned method with no
+    checkpoint loads its shipped open model when the method is built.
 
     Raises:
         FlatLandsDataError: no method given and none ships.
@@ -417,7 +419,10 @@ def resolve_method(task: CompleteTask) -> CompleteTask:
     if model is None:
         raise FlatLandsDataError("--method", "no shipped model for camera frames: give "
                                  "--method (flatlands methods lists them)")
-    samples = DEFAULT_SAMPLES if task.samples is None else task.samples
+    from flatlands.methods import method_classes
+
+    stochastic = method_classes()[model.method].stochastic  # a deterministic model: K = 1
+    samples = (DEFAULT_SAMPLES if stochastic else 1) if task.samples is None else task.samples
     return replace(task, method=model.method, checkpoint=str(model.folder), samples=samples)
 
 
