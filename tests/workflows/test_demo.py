@@ -91,3 +91,11 @@ def test_complete_with_no_method_runs_on_the_nyu_frame(tiny_zoo, tmp_path):
     assert summary["method"] == "unet" and summary["samples"] == 1
     assert Path(summary["checkpoint"]) == tiny_zoo / "unet-tiny"
     assert (out / "sample_0.png").is_file()
+
+
+def test_a_learned_method_without_a_checkpoint_records_the_shipped_one(tiny_zoo, tmp_path):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--method", "unet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert Path(summary["checkpoint"]) == tiny_zoo / "unet-tiny"
+    assert main(["demo", "--out", str(tmp_path / "p"), "--method", "pconv_unet"]) == 2

@@ -410,7 +410,17 @@ def resolve_method(task: CompleteTask) -> CompleteTask:
         FlatLandsDataError: no method given and none ships.
     """
     if task.method is not None:
-        return replace(task, samples=1 if task.samples is None else task.samples)
+        task = replace(task, samples=1 if task.samples is None else task.samples)
+        from flatlands.methods import method_classes
+        from flatlands.methods.registry import shipped_checkpoint
+
+        cls = method_classes().get(task.method)
+        if task.checkpoint is None and cls is not None and cls.needs_checkpoint:
+            try:  # recorded in summary.json: which shipped model completed the frame
+                task = replace(task, checkpoint=str(shipped_checkpoint(task.method, "open")))
+            except ValueError as error:
+                raise FlatLandsDataError("--method", str(error)) from error
+        return task
     if task.checkpoint is not None:
         raise FlatLandsDataError("--checkpoint", "needs --method (which method it is)")
     from flatlands.zoo import frame_default
