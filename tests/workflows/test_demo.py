@@ -99,3 +99,26 @@ def test_a_learned_method_without_a_checkpoint_records_the_shipped_one(tiny_zoo,
     summary = json.loads((out / "summary.json").read_text())
     assert Path(summary["checkpoint"]) == tiny_zoo / "unet-tiny"
     assert main(["demo", "--out", str(tmp_path / "p"), "--method", "pconv_unet"]) == 2
+
+
+@pytest.mark.skipif(zoo.frame_default() is None, reason="no shipped model for frames")
+def test_demo_and_complete_with_the_real_shipped_default(tmp_path):
+    shipped = zoo.frame_default()
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["method"] == shipped.method
+    assert Path(summary["checkpoint"]) == shipped.folder
+    if not NYU.is_dir():
+        return
+    camera = json.loads((NYU / "cameras.json").read_text())["frames"][0]
+    frame = tmp_path / "nyu"
+    assert main(["complete", str(NYU / camera["rgb"]), "--depth", str(NYU / camera["depth"]),
+                 "--depth-scale", "1000", "--intrinsics",
+                 *(str(camera[key]) for key in ("fx", "fy", "cx", "cy")),
+                 "--out", str(frame), "--quiet"]) == 0
+    completed = json.loads((frame / "summary.json").read_text())
+    assert Path(completed["checkpoint"]) == shipped.folder
+    observed = np.array(Image.open(frame / "observed_floor.png")) > 0
+    sample = np.array(Image.open(frame / "sample_0.png")) > 0
+    assert np.array_equal(sample[observed], observed[observed])
