@@ -351,3 +351,24 @@ def test_align_to_floor_rejections():
         align_to_floor(Plane(tilted, 1.25))  # 87 deg pitch
     with pytest.raises(FrontEndError, match="floor plane is not below the camera"):
         align_to_floor(Plane(np.array([0.0, 1.0, 0.0]), 1.0))  # the plane y = -1: a ceiling
+
+
+def test_the_depth_rule_keeps_far_points_that_are_sparse_only_by_depth():
+    """Points as a camera samples a surface: rows at depths z growing by 1 % and, in a
+    row, a spacing of 0.01 z (fixed angles between pixels), so the neighbourhood of every
+    point is the same up to the scale z. The plain rule sees the far points as isolated;
+    divided by depth, every point's neighbour distance is the same. One point 0.5 m off the
+    surface near the camera is an outlier under both rules."""
+    rows, z = [], 1.0
+    while z < 8.0:
+        rows += [(i * 0.01 * z, 1.25, z) for i in range(-10, 11)]
+        z *= 1.01
+    points = np.array([*rows, (0.0, 0.75, 1.5)])
+    far = points[:, 2] > 6.0
+    plain = remove_statistical_outliers(points, 10, 1.5, "paper")
+    scaled = remove_statistical_outliers(points, 10, 1.5, "depth")
+    assert plain[:-1][far[:-1]].mean() < 0.5  # the plain rule drops most far surface points
+    assert not plain[-1]
+    assert scaled[:-1].all() and not scaled[-1]  # the depth rule keeps the surface only
+    with pytest.raises(ValueError, match="outlier rule"):
+        remove_statistical_outliers(points, 10, 1.5, "median")

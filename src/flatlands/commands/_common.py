@@ -139,11 +139,16 @@ def report_module(name: str) -> ModuleType:
 
 
 def add_outlier_argument(parser: argparse.ArgumentParser) -> None:
-    """``--outlier-std-ratio R`` of the front end's statistical outlier removal."""
+    """``--outlier-std-ratio R`` and ``--outlier-rule`` of the front end's statistical
+    outlier removal."""
     parser.add_argument("--outlier-std-ratio", type=POSITIVE_REAL, default=None, metavar="R",
                         help="front end: drop floor points whose mean neighbour distance exceeds "
                         "the mean by R standard deviations (default: 1.5, the paper's; larger "
                         "keeps more of the sparse far floor)")
+    parser.add_argument("--outlier-rule", choices=("paper", "depth"), default=None,
+                        help="front end: 'paper' compares mean neighbour distances as they "
+                        "are (the default), 'depth' divides them by the point's depth first, "
+                        "so the sparse far floor is not taken for outliers")
 
 
 def frontend_config(args: argparse.Namespace, **settings: Any) -> Any:
@@ -151,4 +156,5 @@ def frontend_config(args: argparse.Namespace, **settings: Any) -> Any:
     and ``--outlier-std-ratio``; a bad value is refused naming the flag."""
     from flatlands.workflows.complete import front_end_config
 
-    return front_end_config(getattr(args, "outlier_std_ratio", None), **settings)
+    return front_end_config(getattr(args, "outlier_std_ratio", None),
+                            getattr(args, "outlier_rule", None), **settings)

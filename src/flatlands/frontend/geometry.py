@@ -132,19 +132,31 @@ def voxel_downsample(points: np.ndarray, voxel_m: float = 0.015) -> np.ndarray:
     return sums / counts[:, None]
 
 
+OUTLIER_RULES: tuple[str, ...] = ("paper", "depth")
+"""``paper``: Open3D's statistical rule on the mean neighbour distance; ``depth``: the same
+rule on the mean neighbour distance divided by the point's depth, since back-projected
+pixels spread linearly with depth and the plain rule drops the sparse far floor."""
+
+MIN_OUTLIER_DEPTH_M = 0.1
+"""Depths below this count as this in the ``depth`` rule (no division by ~0)."""
+
+
 def remove_statistical_outliers(
-    points: np.ndarray, neighbours: int = 30, std_ratio: float = 1.5
+    points: np.ndarray, neighbours: int = 30, std_ratio: float = 1.5, rule: str = "paper"
 ) -> np.ndarray:
     """Statistical outlier removal (Open3D's ``remove_statistical_outlier`` rule).
 
     For each point, ``m_i`` = mean distance to its ``neighbours`` nearest other points
-    (itself excluded; all others when there are fewer). A point is kept iff
-    ``m_i <= mean(m) + std_ratio * std(m)``, the std with ``ddof=1`` as in Open3D.
+    (itself excluded; all others when there are fewer), divided by its depth ``z_i``
+    (camera frame, at least :data:`MIN_OUTLIER_DEPTH_M`) under the ``depth`` rule. A point
+    is kept iff ``m_i <= mean(m) + std_ratio * std(m)``, the std with ``ddof=1`` as in
+    Open3D.
 
     Args:
-        points: float ``(N, 3)``, finite.
+        points: float ``(N, 3)``, finite, in the camera frame (z = depth).
         neighbours: ``k`` (>= 1).
         std_ratio: threshold in standard deviations.
+        rule: one of :data:`OUTLIER_RULES`.
 
     Returns:
         bool ``(N,)`` keep mask (all True when ``N < 3``).
@@ -152,6 +164,9 @@ def remove_statistical_outliers(
     points = _as_points(points)
     if neighbours < 1:
         raise ValueError(f"neighbours must be >= 1, got {neighbours}")
+    if rule not in OUTLIER_RULES:
+        raise ValueError(f"outlier rule must be one of {', '.join(OUTLIER_RULES)}, got "
+                         f"{rule!r}")
     count = len(points)
     if count < 3:
         return np.ones(count, dtype=bool)
@@ -159,6 +174,8 @@ def remove_statistical_outliers(
     distances, _ = cKDTree(points).query(points, k=k + 1)
     # column 0 is the point itself (distance 0; a duplicate point gives the same 0)
     mean_distance = distances[:, 1:].mean(axis=1)
+    if rule == "depth":
+        mean_distance = mean_distance / np.maximum(points[:, 2], MIN_OUTLIER_DEPTH_M)
     threshold = mean_distance.mean() + std_ratio * mean_distance.std(ddof=1)
     return mean_distance <= threshold
 

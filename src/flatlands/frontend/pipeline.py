@@ -31,6 +31,7 @@ import numpy as np
 from flatlands.frontend.bev import BEVConfig, rasterise
 from flatlands.frontend.geometry import (
     IMAGE_UP,
+    OUTLIER_RULES,
     align_to_floor,
     backproject,
     fit_plane_ransac,
@@ -57,6 +58,9 @@ class FrontEndConfig:
         voxel_m: voxel side of the floor and obstacle point clouds, metres.
         outlier_neighbours, outlier_std_ratio: statistical outlier removal of the floor
             points (``k`` neighbours, threshold in standard deviations).
+        outlier_rule: ``paper`` (Open3D's rule) or ``depth`` (distances relative to the
+            point's depth; keeps the sparse far floor), see
+            :func:`~flatlands.frontend.geometry.remove_statistical_outliers`.
         ransac_trials, ransac_threshold_m: RANSAC floor plane (3-point samples, inlier
             distance in metres).
         max_normal_angle_deg: a floor normal must lie within this angle of the image's up
@@ -71,6 +75,7 @@ class FrontEndConfig:
     voxel_m: float = 0.015
     outlier_neighbours: int = 30
     outlier_std_ratio: float = 1.5
+    outlier_rule: str = "paper"
     ransac_trials: int = 1000
     ransac_threshold_m: float = 0.05
     max_normal_angle_deg: float = 30.0
@@ -87,6 +92,9 @@ class FrontEndConfig:
         for name in ("outlier_neighbours", "ransac_trials"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.outlier_rule not in OUTLIER_RULES:
+            raise ValueError(f"outlier_rule must be one of {', '.join(OUTLIER_RULES)}, got "
+                             f"{self.outlier_rule!r}")
         if not 0.0 < self.max_normal_angle_deg < 90.0:
             raise ValueError(
                 f"max_normal_angle_deg must be in (0, 90), got {self.max_normal_angle_deg}"
@@ -301,7 +309,8 @@ def observe_frame(
     obstacle_points = voxel_downsample(obstacle_points, config.voxel_m)
     lap("downsampling")
     floor_points = floor_points[remove_statistical_outliers(
-        floor_points, config.outlier_neighbours, config.outlier_std_ratio)]
+        floor_points, config.outlier_neighbours, config.outlier_std_ratio,
+        config.outlier_rule)]
     lap("outliers")
     plane, inliers = fit_plane_ransac(
         floor_points, trials=config.ransac_trials, threshold_m=config.ransac_threshold_m,

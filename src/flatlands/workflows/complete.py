@@ -55,7 +55,8 @@ class CompleteTask:
         floor: ``segformer`` or ``geometric`` (None: geometric with a depth, else segformer).
         depth_model, seg_model: Depth Pro / SegFormer model folders or hub ids.
         range_m: radius of the valid disc around the camera, metres (None: the whole map).
-        outlier_std_ratio: the front end's outlier rule (None: the paper's).
+        outlier_std_ratio, outlier_rule: the front end's outlier threshold and rule (None:
+            the paper's).
         device: where the models run (None: CUDA when available).
         overwrite: replace existing output folders.
         quiet: no progress bar.
@@ -77,18 +78,23 @@ class CompleteTask:
     seg_model: str | None = None
     range_m: float | None = None
     outlier_std_ratio: float | None = None
+    outlier_rule: str | None = None
     device: str | None = None
     overwrite: bool = False
     quiet: bool = False
 
 
-def front_end_config(outlier_std_ratio: float | None = None, **settings: Any) -> Any:
+def front_end_config(outlier_std_ratio: float | None = None,
+                     outlier_rule: str | None = None, **settings: Any) -> Any:
     """The front end's :class:`~flatlands.frontend.pipeline.FrontEndConfig` from ``settings``
-    and an optional outlier rule; a bad value is refused naming ``--outlier-std-ratio``."""
+    and an optional outlier threshold and rule; a bad value is refused naming
+    ``--outlier-std-ratio``."""
     from flatlands.frontend.pipeline import FrontEndConfig  # the frontend extra, imported late
 
     if outlier_std_ratio is not None:
         settings["outlier_std_ratio"] = outlier_std_ratio
+    if outlier_rule is not None:
+        settings["outlier_rule"] = outlier_rule
     try:
         return FrontEndConfig(**settings)
     except ValueError as error:
@@ -206,7 +212,7 @@ def _build_context(task: CompleteTask) -> tuple[Context, float]:
 
     floor = task.floor or ("geometric" if task.depth is not None else "segformer")
     _check_arguments(task, floor)
-    config = front_end_config(task.outlier_std_ratio, seed=task.seed)
+    config = front_end_config(task.outlier_std_ratio, task.outlier_rule, seed=task.seed)
     if task.range_m is not None:
         config = replace(config, bev=BEVConfig(range_m=task.range_m))
     method = _build_method(task)
