@@ -225,3 +225,14 @@ def test_rejected_frames_are_counted_and_skipped(tmp_path, monkeypatch):
     monkeypatch.setattr(end_to_end, "observe_rendering", reject_all)
     with pytest.raises(FlatLandsDataError, match="rejected all of them"):
         end_to_end.run_end_to_end(config, tmp_path / "none", progress=False)
+
+
+def test_without_methods_all_floor_and_the_shipped_models_are_scored(tmp_path):
+    from flatlands import zoo
+    from flatlands.commands.e2e import default_methods
+
+    assert main(["e2e", "--from", "procedural", "--scenes", "1", "--seed", SEED,
+                 "--per-scene", "2", "--out", str(tmp_path), "--quiet"]) == 0
+    methods = {row["method"].split(" ")[0] for row in read_rows(tmp_path)}
+    shipped = {m.method for m in zoo.shipped_models() if m.default and m.conditioning == "open"}
+    assert methods == {"all_floor", *shipped} == set(default_methods("open"))

@@ -54,8 +54,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         default=None, help="mesh / point cloud axis transform")
     parser.add_argument("--resolution", type=POSITIVE_REAL, default=None,
                         help="scene raster resolution in metres per cell")
-    parser.add_argument("--methods", nargs="+", required=True, metavar="NAME[=CHECKPOINT]",
-                        help="methods to score (a learned one with its model folder)")
+    parser.add_argument("--methods", nargs="+", default=None, metavar="NAME[=CHECKPOINT]",
+                        help="methods to score (a learned one with its model folder, else its "
+                        "shipped model; default: all_floor and every shipped default model "
+                        "of the conditioning)")
     parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=1,
                         help="samples K per observation (default: 1)")
     parser.add_argument("--conditioning", choices=CONDITIONINGS, default="open",
@@ -72,6 +74,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run, _parser=parser)
 
 
+def default_methods(conditioning: str) -> list[str]:
+    """All-Floor and each method with a shipped default model for ``conditioning``."""
+    from flatlands.zoo import shipped_models
+
+    shipped = [m.method for m in shipped_models() if m.default and m.conditioning == conditioning]
+    return ["all_floor", *dict.fromkeys(shipped)]
+
+
 def run(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
     if args.per_scene < 1 or args.samples < 1 or args.batch_size < 1:
@@ -85,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
     if args.max_attempts is not None:
         synthesis["max_attempts"] = args.max_attempts
     try:
-        methods = tuple(MethodSpec.parse(text) for text in args.methods)
+        methods = tuple(MethodSpec.parse(text)
+                        for text in args.methods or default_methods(args.conditioning))
     except ValueError as error:
         parser.error(str(error))
     build = BuildConfig(kind=args.kind, path=args.path, scenes=args.scenes, seed=args.seed,
