@@ -18,6 +18,16 @@ from flatlands.grid import GRID_SIZE
 NYU = Path(__file__).resolve().parents[3] / "shared" / "data" / "rgbd" / "nyu"
 
 
+def complete_nyu_frame(out: Path) -> int:
+    """``flatlands complete`` on the first NYU frame with its depth and intrinsics and no
+    ``--method``."""
+    camera = json.loads((NYU / "cameras.json").read_text())["frames"][0]
+    return main(["complete", str(NYU / camera["rgb"]), "--depth", str(NYU / camera["depth"]),
+                 "--depth-scale", "1000", "--intrinsics",
+                 *(str(camera[key]) for key in ("fx", "fy", "cx", "cy")),
+                 "--out", str(out), "--quiet"])
+
+
 @pytest.fixture
 def tiny_zoo(tmp_path, monkeypatch):
     """A zoo holding one tiny open-conditioning U-Net, the default for frames."""
@@ -81,12 +91,8 @@ def test_no_method_and_nothing_shipped_is_a_named_error(tmp_path, monkeypatch, c
 
 @pytest.mark.skipif(not NYU.is_dir(), reason=f"NYU sample frames not found at {NYU}")
 def test_complete_with_no_method_runs_on_the_nyu_frame(tiny_zoo, tmp_path):
-    camera = json.loads((NYU / "cameras.json").read_text())["frames"][0]
     out = tmp_path / "nyu"
-    assert main(["complete", str(NYU / camera["rgb"]), "--depth", str(NYU / camera["depth"]),
-                 "--depth-scale", "1000", "--intrinsics",
-                 *(str(camera[key]) for key in ("fx", "fy", "cx", "cy")),
-                 "--out", str(out), "--quiet"]) == 0
+    assert complete_nyu_frame(out) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["method"] == "unet" and summary["samples"] == 1
     assert Path(summary["checkpoint"]) == tiny_zoo / "unet-tiny"
@@ -111,12 +117,8 @@ def test_demo_and_complete_with_the_real_shipped_default(tmp_path):
     assert Path(summary["checkpoint"]) == shipped.folder
     if not NYU.is_dir():
         return
-    camera = json.loads((NYU / "cameras.json").read_text())["frames"][0]
     frame = tmp_path / "nyu"
-    assert main(["complete", str(NYU / camera["rgb"]), "--depth", str(NYU / camera["depth"]),
-                 "--depth-scale", "1000", "--intrinsics",
-                 *(str(camera[key]) for key in ("fx", "fy", "cx", "cy")),
-                 "--out", str(frame), "--quiet"]) == 0
+    assert complete_nyu_frame(frame) == 0
     completed = json.loads((frame / "summary.json").read_text())
     assert Path(completed["checkpoint"]) == shipped.folder
     observed = np.array(Image.open(frame / "observed_floor.png")) > 0

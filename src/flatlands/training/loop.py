@@ -125,8 +125,8 @@ class PooledBatch:
             return torch.from_numpy(np.stack([np.asarray(item[name]) for item in items]))[:, None]
 
         unobserved = stack("unobserved")
-        given = torch.from_numpy(model_unobserved(unobserved.numpy(), stack("valid").numpy(),
-                                                  self.conditioning))
+        given = unobserved if self.conditioning == "paper" else torch.from_numpy(
+            model_unobserved(unobserved.numpy(), stack("valid").numpy(), self.conditioning))
         observed_floor, unobserved_r = pool_evidence(stack("observed_floor"), given,
                                                      self.factor)
         floor, valid, eval_mask = pool_targets(stack("floor"), stack("valid"), unobserved,
