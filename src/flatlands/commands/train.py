@@ -20,6 +20,10 @@ from flatlands.methods.lama_ensemble import MEMBER_METHOD, MEMBER_SEEDS
 from flatlands.training.config import TrainConfig
 from flatlands.training.loop import build_objective, train
 from flatlands.workflows.ensemble import ENSEMBLE_METHOD, train_ensemble
+from flatlands.zoo import default_model, model_by_id, shipped_models
+
+MEAN_MODEL_FIELD = "mean_model"
+"""The model field of a residual sampler that names its mean U-Net."""
 
 _OVERRIDES: dict[str, str] = {
     "steps": "steps", "batch_size": "batch_size", "resolution": "resolution", "seed": "seed",
@@ -32,7 +36,7 @@ _OVERRIDES: dict[str, str] = {
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "train", help="train a learned method (unet, pconv_unet, lama, lama_ensemble, "
-        "diffusion, flow_matching, fm_xattn)",
+        "diffusion, flow_matching, fm_xattn, fm_residual)",
         description="Train a learned completion method on the train split of a release or "
         "packed store, validating on its val split by micro-IoU. Writes RUN/last (resumable), "
         "RUN/best and RUN/log.jsonl; rerunning the same command resumes. lama_ensemble trains "
@@ -41,7 +45,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--method", required=True,
                         help="unet, pconv_unet, lama, lama_ensemble, diffusion, flow_matching, "
-                        "fm_xattn")
+                        "fm_xattn, fm_residual (flow matching of the residual around a U-Net: "
+                        "--model mean_model=FOLDER or a shipped id, default the shipped unet "
+                        "of the conditioning)")
     parser.add_argument("--data", required=True, action="append", metavar="DATA[*N]",
                         help="release folder, zip or packed store; repeat the flag to train "
                         "on several (DATA*N counts one N times, e.g. a small real set)")
@@ -96,6 +102,25 @@ def model_overrides(items: list[str]) -> dict[str, Any]:
     return values
 
 
+def resolve_mean_model(value: str, conditioning: str) -> str:
+    """The model folder of a residual sampler's mean U-Net: ``value`` itself (a folder), the
+    folder of the shipped model with that id, or with ``value`` empty the shipped U-Net of
+    ``conditioning``.
+
+    Raises:
+        ValueError: no value and no shipped U-Net for the conditioning.
+    """
+    if not value:
+        shipped = default_model("unet", conditioning)
+        if shipped is None:
+            raise ValueError(f"no shipped unet for the {conditioning} conditioning: give the "
+                             f"mean U-Net as --model {MEAN_MODEL_FIELD}=FOLDER")
+        return str(shipped.folder)
+    if not Path(value).exists() and value in {model.id for model in shipped_models()}:
+        return str(model_by_id(value).folder)
+    return value
+
+
 def _data(items: list[str]) -> Any:
     """One path as given (each split opened on its own), or several combined."""
     if len(items) == 1 and parse_weighted(items[0])[1] == 1:
@@ -130,7 +155,13 @@ def run(args: argparse.Namespace) -> int:
         config = TrainConfig.preset(args.preset, method, **overrides)
         if args.model:
             config = config.replace(model={**config.model, **model_overrides(args.model)})
-            build_objective(config)  # an unknown or bad model field fails here, named
+        if MEAN_MODEL_FIELD in config.model:
+            mean = resolve_mean_model(str(config.model[MEAN_MODEL_FIELD]), config.conditioning)
+            config = config.replace(model={**config.model, MEAN_MODEL_FIELD: mean})
+        if args.model or MEAN_MODEL_FIELD in config.model:
+            objective = build_objective(config)  # an unknown or bad field fails here, named
+            if MEAN_MODEL_FIELD in config.model:
+                objective.mean_state()  # and a mean model that is no fitting U-Net
     except (KeyError, ValueError, TypeError) as error:
         parser.error(str(error).strip("'\""))
     if not ensemble:

@@ -27,9 +27,10 @@ from torch import Tensor, nn
 BUILTIN_FAMILY_MODULES: tuple[str, ...] = (
     "flatlands.inference.deterministic",
     "flatlands.inference.generative",
+    "flatlands.inference.residual",
 )
 """Modules whose import registers the built-in families (``unet``, ``pconv_unet``, ``lama``,
-``diffusion``, ``flow_matching``, ``fm_xattn``)."""
+``diffusion``, ``flow_matching``, ``fm_xattn``, ``fm_residual``)."""
 
 _FAMILIES: dict[str, type[ModelFamily]] = {}
 

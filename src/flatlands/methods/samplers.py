@@ -1,5 +1,5 @@
 """The stochastic posterior samplers behind the method interface: ``diffusion``,
-``flow_matching`` and ``fm_xattn``.
+``flow_matching``, ``fm_xattn`` and our ``fm_residual``.
 
 Each loads a training run (``best/``, else ``last/``) of its family
 (:mod:`flatlands.inference.generative`), pools the canonical evidence to the
@@ -201,3 +201,11 @@ class FMXAttnMethod(SamplerMethod):
     """Flow Matching with a condition encoder and cross-attention: Heun 25 steps, s = 2."""
 
     name = "fm_xattn"
+
+
+@register_method
+class ResidualFMMethod(SamplerMethod):
+    """Ours: flow matching of the residual around a frozen U-Net's mean
+    (:mod:`flatlands.inference.residual`): Heun 25 steps, unguided."""
+
+    name = "fm_residual"

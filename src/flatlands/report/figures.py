@@ -71,7 +71,7 @@ MAX_VARIANCE: float = 0.25
 
 REGISTERED_METHODS: tuple[str, ...] = (
     "all_obstacle", "all_floor", "nn_propagation", "uniform_random", "unet", "pconv_unet",
-    "lama", "lama_ensemble", "diffusion", "flow_matching", "fm_xattn",
+    "lama", "lama_ensemble", "diffusion", "flow_matching", "fm_xattn", "fm_residual",
 )
 """The built-in method names in registry order (:func:`flatlands.methods.method_classes`
 lists the same names first; these own the first palette colours)."""

@@ -18,9 +18,10 @@ BUILTIN_OBJECTIVE_MODULES: tuple[str, ...] = (
     "flatlands.training.objectives.masked_bce",
     "flatlands.training.objectives.lama",
     "flatlands.training.objectives.generative",
+    "flatlands.training.objectives.residual",
 )
 """Modules whose import registers the built-in objectives (``unet``, ``pconv_unet``, ``lama``,
-``diffusion``, ``flow_matching``, ``fm_xattn``)."""
+``diffusion``, ``flow_matching``, ``fm_xattn``, ``fm_residual``)."""
 
 
 def load_builtin_objectives() -> None:
