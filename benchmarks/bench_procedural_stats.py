@@ -8,7 +8,8 @@ invalid). Prints a markdown table of median [q25-q75] per statistic and source, 
 facts of the generated set, and generation time against the 0.1 s per scene target
 (best of ``--repeats`` runs per scene; the statistics are timed apart).
 
-Run: ``python benchmarks/bench_procedural_stats.py [--scenes 100] [--seed 0] [--repeats 3]``
+Run: ``python benchmarks/bench_procedural_stats.py [--scenes 100] [--seed 0] [--repeats 3]
+[--profile real]``
 """
 
 from __future__ import annotations
@@ -22,7 +23,12 @@ import yaml
 from PIL import Image
 
 from flatlands.scenes.layout_stats import SUMMARY_KEYS, LayoutStats, layout_stats, summarise
-from flatlands.scenes.procedural import KINDS, ProceduralConfig, generate_scene_with_layout
+from flatlands.scenes.procedural import (
+    KINDS,
+    PROFILES,
+    generate_scene_with_layout,
+    profile_config,
+)
 from flatlands.scenes.scene import ROBOT_CEILING_M, BEVScene, SceneMetadata
 
 TARGET_S = 0.1
@@ -63,8 +69,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3,
                         help="generation runs per scene; the fastest is reported")
     parser.add_argument("--real-root", type=Path, default=DEFAULT_REAL)
+    parser.add_argument("--profile", choices=tuple(PROFILES), default="default",
+                        help="generator profile (flatlands build --profile)")
     args = parser.parse_args()
-    config = ProceduralConfig()
+    config = profile_config(args.profile)
 
     seconds, by_kind = [], {kind: [] for kind in KINDS}
     stats_seconds = []

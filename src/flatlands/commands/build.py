@@ -12,6 +12,7 @@ from flatlands.build.plan import SOURCE_KINDS, parse_shard, read_split_file
 from flatlands.build.runner import BuildConfig, build
 from flatlands.commands._common import COUNT, POSITIVE_INT, POSITIVE_REAL, SEED
 from flatlands.errors import FlatLandsDataError
+from flatlands.scenes.procedural import PROFILES
 from flatlands.synthesis.config import SynthesisConfig
 
 
@@ -43,6 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--resolution", type=POSITIVE_REAL, default=None,
                         help="scene raster resolution in metres per cell (mesh, point cloud, "
                         "procedural)")
+    parser.add_argument("--profile", choices=tuple(PROFILES), default=None,
+                        help="procedural generator settings: default (the embedded data set) "
+                        "or real (layout statistics closer to real buildings: more offices, "
+                        "larger rooms, less furniture; see docs/procedural_scenes.md)")
     parser.add_argument("--per-scene", type=POSITIVE_INT, default=None,
                         help="accepted observations per scene (default: 24)")
     parser.add_argument("--max-attempts", type=POSITIVE_INT, default=None,
@@ -54,7 +59,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "mesh's file stem; train, val or test); other scenes are split "
                         "80/10/10 as usual")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, _parser=parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -63,6 +68,11 @@ def run(args: argparse.Namespace) -> int:
         options["axis_transform"] = args.axis_transform
     if args.resolution is not None:
         options["resolution_m"] = args.resolution
+    if args.profile is not None:
+        if args.kind != "procedural":
+            args._parser.error("--profile is for --from procedural")
+        options.update({name: list(value) if isinstance(value, tuple) else value
+                        for name, value in PROFILES[args.profile].items()})
     synthesis = {name: value for name, value in (
         ("per_scene", args.per_scene), ("max_attempts", args.max_attempts),
         ("supersampling", args.supersampling)) if value is not None}

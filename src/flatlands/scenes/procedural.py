@@ -49,6 +49,7 @@ cells. ``seed`` and ``index`` are non-negative integers.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -107,6 +108,7 @@ __all__ = [
     "KINDS",
     "KIND_PARAMS",
     "MAX_ATTEMPTS",
+    "PROFILES",
     "SMALL_ROOM_M2",
     "SNAP_M",
     "SOURCE_NAME",
@@ -121,6 +123,8 @@ __all__ = [
     "WallGap",
     "generate_scene",
     "generate_scene_with_layout",
+    "kind_params_of",
+    "profile_config",
 ]
 
 SOURCE_NAME: str = "Procedural"
@@ -145,6 +149,10 @@ class ProceduralConfig:
         furnish: place furniture (the layout does not depend on it).
         empty_prob: probability that a scene is left unfurnished (a bare floor plan).
         furnish_level: range of the per-scene furnishing level (scales item odds).
+        home_room_scale: factor on the target room area of apartments and houses
+            (:attr:`KindParams.room_area_m2`).
+        home_min_side_extra_m: added to the smallest room side of apartments and houses,
+            metres.
     """
 
     resolution_m: float = 0.02
@@ -156,8 +164,16 @@ class ProceduralConfig:
     furnish: bool = True
     empty_prob: float = 0.2
     furnish_level: tuple[float, float] = (0.2, 1.0)
+    home_room_scale: float = 1.0
+    home_min_side_extra_m: float = 0.0
 
     def __post_init__(self) -> None:
+        for name in ("kind_weights", "interior_wall_m", "exterior_wall_m", "door_width_m",
+                     "furnish_level"):  # JSON gives lists
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        if not self.home_room_scale > 0 or self.home_min_side_extra_m < 0:
+            raise ValueError("home_room_scale must be > 0 and home_min_side_extra_m >= 0, got "
+                             f"{self.home_room_scale} and {self.home_min_side_extra_m}")
         if not (self.resolution_m > 0 and np.isfinite(self.resolution_m)):
             raise ValueError(f"resolution_m must be positive, got {self.resolution_m}")
         if len(self.kind_weights) != len(KINDS) or min(self.kind_weights) < 0 or \
@@ -171,6 +187,45 @@ class ProceduralConfig:
         if not 0 < self.interior_wall_m[0] <= self.interior_wall_m[1] or \
                 not 0 < self.exterior_wall_m[0] <= self.exterior_wall_m[1]:
             raise ValueError("wall thickness ranges must be 0 < low <= high")
+
+
+PROFILES: dict[str, dict[str, Any]] = {
+    "default": {},
+    "real": {"kind_weights": (0.2, 0.6, 0.2), "empty_prob": 0.35, "furnish_level": (0.1, 0.6),
+             "home_room_scale": 1.5, "home_min_side_extra_m": 0.4},
+}
+"""Named generator settings, as :class:`ProceduralConfig` fields that differ from the
+defaults. ``default`` is the embedded data set; ``real`` moves the layout statistics towards
+the real maps (``benchmarks/bench_procedural_stats.py --profile real``): more offices, fewer
+furnished rooms, 1.5 x larger rooms with sides 0.4 m longer in homes, so the median room
+is 16.5 m² (default 11.3; IPA 14.4), 4.4 rooms per 100 m² (8.2; IPA 3.4), floor prevalence
+in 10 m windows 0.89 (0.83; KTH 0.91, IPA 0.90) and obstacle fraction 0.13 (0.19; 0.09,
+0.11), measured on 60 scenes of seed 0."""
+
+
+def profile_config(name: str, **overrides: Any) -> ProceduralConfig:
+    """The :class:`ProceduralConfig` of profile ``name`` (:data:`PROFILES`).
+
+    Raises:
+        ValueError: unknown profile (the message lists them).
+    """
+    if name not in PROFILES:
+        raise ValueError(f"unknown procedural profile {name!r}; choose {', '.join(PROFILES)}")
+    return ProceduralConfig(**{**PROFILES[name], **overrides})
+
+
+def kind_params_of(kind: str, config: ProceduralConfig) -> KindParams:
+    """The size and shape parameters of ``kind`` under ``config`` (homes' room sizes
+    scaled by :attr:`ProceduralConfig.home_room_scale` and
+    :attr:`ProceduralConfig.home_min_side_extra_m`)."""
+    params = KIND_PARAMS[kind]
+    if kind == "office" or (config.home_room_scale == 1.0
+                            and config.home_min_side_extra_m == 0.0):
+        return params
+    low, high = params.room_area_m2
+    return dataclasses.replace(
+        params, room_area_m2=(low * config.home_room_scale, high * config.home_room_scale),
+        min_side_m=params.min_side_m + config.home_min_side_extra_m)
 
 
 @dataclass
@@ -308,7 +363,7 @@ def generate_scene(index: int, seed: int, config: ProceduralConfig = ProceduralC
 def _draw_plan(rng: np.random.Generator, kind: str, config: ProceduralConfig,
                interior_wall_m: float, exterior_wall_m: float) -> Plan:
     """Steps 1-5: outline, room types, merges, openings and doors (plan metres)."""
-    kind_params = KIND_PARAMS[kind]
+    kind_params = kind_params_of(kind, config)
     if kind == "office":
         outline = office_outline(rng, kind_params, OFFICE_PLAN)
     else:
@@ -334,7 +389,7 @@ def _realise_plan(plan: Plan, config: ProceduralConfig, rng: np.random.Generator
     Returns None when the floor falls apart into pieces larger than a pocket (the plan is
     then redrawn), unless ``last``: then the smaller pieces are filled.
     """
-    kind_params = KIND_PARAMS[plan.kind]
+    kind_params = kind_params_of(plan.kind, config)
     resolution_m = float(config.resolution_m)
     thickness = plan.interior_wall_m
     grid, layers = rasterise_plan(plan, resolution_m, config.margin_m)
