@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from flatlands.commands._common import POSITIVE_REAL
 from flatlands.errors import FlatLandsDataError
@@ -19,9 +20,9 @@ from flatlands.zoo import (
     weights_megabytes,
 )
 
-SCORE_KEYS: tuple[tuple[str, str], ...] = (
-    ("iou", "iou"), ("umr", "umr"), ("f1", "f1"), ("mes", "mes"), ("iou_m", "iou_m"))
-"""Metric name in the index -> name in an evaluate summary's ID fidelity block."""
+SCORE_KEYS: tuple[str, ...] = ("iou", "umr", "f1", "mes")
+"""Metrics recorded from an evaluate summary's first-sample block: what a robot gets from
+one completion (for a deterministic method its only one)."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -78,11 +79,20 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _fidelity(folder: str) -> tuple[dict[str, float], int]:
+    """The first sample's IoU, UMR, F1 and MES of an evaluation; with K > 1 samples also
+    ``iou_best``, the oracle best-of-K IoU (the paper's fidelity convention)."""
     summary = load_summary(folder)
-    block = summary["fidelity"]["ID"] if summary["n_id"] else summary["fidelity"]["OOD"]
-    values = {key: round(float(block[source][0]), 4) for key, source in SCORE_KEYS
-              if source in block and block[source][0] == block[source][0]}  # not NaN
-    return values, int(summary["n"])
+    first = summary["first_sample"]
+
+    def mean(block: dict[str, Any], key: str) -> float | None:
+        value = block.get(key, [None])[0]
+        return None if value is None or value != value else round(float(value), 4)  # NaN
+
+    values = {key: mean(first, key) for key in SCORE_KEYS}
+    if int(summary.get("samples", 1)) > 1:
+        best = summary["fidelity"]["ID"] if summary["n_id"] else summary["fidelity"]["OOD"]
+        values["iou_best"] = mean(best, "iou")
+    return {key: value for key, value in values.items() if value is not None}, int(summary["n"])
 
 
 def _scores(items: list[str]) -> dict[str, dict[str, float]]:
