@@ -186,3 +186,22 @@ def test_train_then_evaluate_from_the_command_line(folders, tmp_path, capsys):
               "--model", f"mean_model={folders['random']}"])
     assert stopped.value.code == 2
     assert "not a unet" in capsys.readouterr().err
+
+
+def test_the_mean_can_be_a_shipped_model_id():
+    from flatlands import zoo
+    from flatlands.commands.train import resolve_mean_model
+
+    shipped = zoo.default_model("unet", "open")
+    if shipped is None:
+        pytest.skip("no shipped open-conditioning unet")
+    assert resolve_mean_model("", "open") == shipped.id
+    assert resolve_mean_model("runs/unet", "open") == "runs/unet"
+    objective = ResidualFMObjective.from_saved({**TINY_DENOISER, "mean_model": shipped.id})
+    state = objective.mean_state()
+    weights = load_model(shipped.folder).generator.state_dict()
+    assert state.keys() == weights.keys()
+    assert all(torch.equal(state[key], weights[key]) for key in state)
+    if zoo.default_model("unet", "paper") is None:
+        with pytest.raises(ValueError, match="no shipped unet for the paper conditioning"):
+            resolve_mean_model("", "paper")

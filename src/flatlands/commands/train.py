@@ -20,7 +20,7 @@ from flatlands.methods.lama_ensemble import MEMBER_METHOD, MEMBER_SEEDS
 from flatlands.training.config import TrainConfig
 from flatlands.training.loop import build_objective, train
 from flatlands.workflows.ensemble import ENSEMBLE_METHOD, train_ensemble
-from flatlands.zoo import default_model, model_by_id, shipped_models
+from flatlands.zoo import default_model
 
 MEAN_MODEL_FIELD = "mean_model"
 """The model field of a residual sampler that names its mean U-Net."""
@@ -103,22 +103,19 @@ def model_overrides(items: list[str]) -> dict[str, Any]:
 
 
 def resolve_mean_model(value: str, conditioning: str) -> str:
-    """The model folder of a residual sampler's mean U-Net: ``value`` itself (a folder), the
-    folder of the shipped model with that id, or with ``value`` empty the shipped U-Net of
-    ``conditioning``.
+    """A residual sampler's mean U-Net: ``value`` as given (a model folder or a shipped
+    model id), or with ``value`` empty the id of the shipped U-Net of ``conditioning``.
 
     Raises:
         ValueError: no value and no shipped U-Net for the conditioning.
     """
-    if not value:
-        shipped = default_model("unet", conditioning)
-        if shipped is None:
-            raise ValueError(f"no shipped unet for the {conditioning} conditioning: give the "
-                             f"mean U-Net as --model {MEAN_MODEL_FIELD}=FOLDER")
-        return str(shipped.folder)
-    if not Path(value).exists() and value in {model.id for model in shipped_models()}:
-        return str(model_by_id(value).folder)
-    return value
+    if value:
+        return value
+    shipped = default_model("unet", conditioning)
+    if shipped is None:
+        raise ValueError(f"no shipped unet for the {conditioning} conditioning: give the "
+                         f"mean U-Net as --model {MEAN_MODEL_FIELD}=FOLDER")
+    return shipped.id
 
 
 def _data(items: list[str]) -> Any:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 from torch import Tensor, nn
@@ -29,6 +30,7 @@ from flatlands.training.objectives.generative import (
     EMA_DECAY,
     FlowMatchingRecipe,
 )
+from flatlands.zoo import model_by_id, shipped_models
 
 
 @dataclass(frozen=True)
@@ -36,9 +38,9 @@ class ResidualFMRecipe:
     """The residual sampler's training options.
 
     Attributes:
-        mean_model: the trained ``unet`` model folder (or run folder) whose probability is
-            the mean; ``flatlands train`` fills in the shipped U-Net of the conditioning
-            when it is not given.
+        mean_model: the trained ``unet`` whose probability is the mean: a model or run
+            folder, or a shipped model id (``flatlands models``); ``flatlands train`` fills
+            in the shipped U-Net of the conditioning when it is not given.
         condition_dropout: probability that an observation's condition is zeroed (0: the
             sampler runs unguided, so no null model is needed).
         ema_decay: > 0 keeps an exponential moving average of the weights, the network
@@ -94,6 +96,8 @@ class ResidualFMObjective(FlowMatchingRecipe, ResidualFlowFamily):
         if not folder:
             raise ValueError("fm_residual samples around a trained U-Net: give its model "
                              "folder as --model mean_model=FOLDER")
+        if not Path(folder).exists() and folder in {model.id for model in shipped_models()}:
+            folder = str(model_by_id(folder).folder)
         try:
             loaded = load_model(folder)
         except FlatLandsDataError as error:
