@@ -197,7 +197,12 @@ def test_the_mean_can_be_a_shipped_model_id():
         pytest.skip("no shipped open-conditioning unet")
     assert resolve_mean_model("", "open") == shipped.id
     assert resolve_mean_model("runs/unet", "open") == "runs/unet"
-    objective = ResidualFMObjective.from_saved({**TINY_DENOISER, "mean_model": shipped.id})
+    from flatlands.networks import UNetConfig
+
+    cpu = {"base_channels": UNetConfig.cpu().base_channels,
+           "norm_groups": UNetConfig.cpu().norm_groups}
+    objective = ResidualFMObjective.from_saved({**TINY_DENOISER, "mean": cpu,
+                                                "mean_model": shipped.id})
     state = objective.mean_state()
     weights = load_model(shipped.folder).generator.state_dict()
     assert state.keys() == weights.keys()

@@ -11,7 +11,7 @@ updated; each step draws the OT path point ``r_t = (1 - t) z + t r_1`` of the re
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
@@ -104,7 +104,8 @@ class ResidualFMObjective(FlowMatchingRecipe, ResidualFlowFamily):
             raise ValueError(f"mean_model: {error}") from error
         if loaded.family.name != "unet":
             raise ValueError(f"mean_model {folder} is a {loaded.family.name} model, not a unet")
-        if loaded.family.model_config != self.model_config.mean:
+        if replace(loaded.family.model_config, gradient_checkpointing=False) != \
+                replace(self.model_config.mean, gradient_checkpointing=False):
             raise ValueError(f"mean_model {folder} has the U-Net {loaded.family.model_config}, "
                              f"not the configured {self.model_config.mean}")
         return loaded.generator.state_dict()
