@@ -154,3 +154,39 @@ def test_train_then_evaluate_a_sampler_from_the_command_line(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n"] == 2 and summary["samples"] == 2 and summary["settings"]["nfe"] == 4
     capsys.readouterr()
+
+
+def test_temperature_scales_the_initial_noise(folders):
+    observed_floor, unobserved = _evidence(2, seed=3)
+    seeds = np.array([4, 5])
+    default = create_method("flow_matching", folders["flow_matching"], steps=2, device="cpu")
+    one = create_method("flow_matching", folders["flow_matching"], steps=2, device="cpu",
+                        temperature=1.0)
+    np.testing.assert_array_equal(one.predict(observed_floor, unobserved, 2, seeds),
+                                  default.predict(observed_floor, unobserved, 2, seeds))
+    assert "temperature" not in one.settings()
+    # tau = 0: every sample starts at 0, so the K samples and the seeds no longer matter
+    cold = create_method("flow_matching", folders["flow_matching"], steps=2, device="cpu",
+                         temperature=0.0)
+    assert cold.settings()["temperature"] == 0.0 and cold.settings_label() == " [steps 2, T 0]"
+    frozen = cold.predict(observed_floor, unobserved, 3, seeds)
+    np.testing.assert_array_equal(frozen[:, 0], frozen[:, 2])
+    np.testing.assert_array_equal(frozen, cold.predict(observed_floor, unobserved, 3,
+                                                       np.array([8, 9])))
+    # tau = 0.5 equals sampling from noise halved by hand
+    half = create_method("flow_matching", folders["flow_matching"], steps=2, device="cpu",
+                         temperature=0.5)
+    noise = sample_noise(seeds, 2, 32).flatten(0, 1) * 0.5
+    from flatlands.inference.evidence import pool_evidence
+    from flatlands.sampling import floor_probability
+
+    observed_r, unobserved_r = pool_evidence(torch.from_numpy(observed_floor)[:, None],
+                                             torch.from_numpy(unobserved)[:, None], 8)
+    by_hand = half.family.sample(half.model.generator,
+                                 observed_r.float().repeat_interleave(2, 0),
+                                 unobserved_r.float().repeat_interleave(2, 0), noise, steps=2)
+    np.testing.assert_allclose(half.predict(observed_floor, unobserved, 2, seeds),
+                               floor_probability(by_hand).reshape(2, 2, 32, 32).numpy(),
+                               atol=1e-5)
+    with pytest.raises(ValueError, match="temperature"):
+        create_method("flow_matching", folders["flow_matching"], temperature=-1.0)

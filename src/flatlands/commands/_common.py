@@ -93,7 +93,7 @@ def add_method_arguments(parser: argparse.ArgumentParser, required: bool,
                          samples_default: int | None = 1, samples_help: str | None = None
                          ) -> None:
     """``--method``, ``--checkpoint``, ``--samples``, ``--seed``, and the sampler options
-    ``--steps`` / ``--guidance`` (several values each when ``sweep``)."""
+    ``--steps`` / ``--guidance`` (several values each when ``sweep``) and ``--temperature``."""
     parser.add_argument("--method", required=required,
                         help=method_help or "registered method (flatlands methods)")
     parser.add_argument("--checkpoint", default=None,
@@ -110,6 +110,10 @@ def add_method_arguments(parser: argparse.ArgumentParser, required: bool,
     parser.add_argument("--guidance", type=NON_NEGATIVE_REAL, default=None, metavar="S", **many,
                         help="classifier-free guidance scale s (default: 2; fm_residual: 0)"
                         + suffix)
+    parser.add_argument("--temperature", type=NON_NEGATIVE_REAL, default=None, metavar="T",
+                        help="samplers: factor on the initial noise (default 1, the learned "
+                        "posterior; below 1 samples nearer the mode, 0 one deterministic "
+                        "sample)")
 
 
 def add_conditioning_argument(parser: argparse.ArgumentParser, default: str | None = "paper"

@@ -69,13 +69,16 @@ def run(args: argparse.Namespace) -> int:
     if len(swept) > 1:
         parser.error("sweep one of --guidance and --steps at a time")
     if args.predictions is not None:
-        if args.steps or args.guidance:
-            parser.error("--steps and --guidance apply to a --method, not to --predictions")
+        if args.steps or args.guidance or args.temperature is not None:
+            parser.error("--steps, --guidance and --temperature apply to a --method, not to "
+                         "--predictions")
         source = PredictionSamples(args.predictions, conditioning=args.conditioning)
     elif swept:
         parameter = swept[0]
         other = "steps" if parameter == "guidance" else "guidance"
         fixed = {other: getattr(args, other)[0]} if getattr(args, other) else {}
+        if args.temperature is not None:
+            fixed["temperature"] = args.temperature
         try:
             check_sampler_options(args.method, {parameter: 1, **fixed})
         except ValueError as error:
@@ -93,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
                 args.method, args.checkpoint, args.samples, args.seed,
                 args.conditioning or "paper",
                 steps=args.steps[0] if args.steps else None,
-                guidance=args.guidance[0] if args.guidance else None)
+                guidance=args.guidance[0] if args.guidance else None,
+                temperature=args.temperature)
         except ValueError as error:
             parser.error(str(error))
     summary = evaluate(args.data, source, args.out, **options)

@@ -33,7 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         source = method_source(args.method, args.checkpoint, args.samples, args.seed,
-                               args.conditioning, steps=args.steps, guidance=args.guidance)
+                               args.conditioning, steps=args.steps, guidance=args.guidance,
+                               temperature=args.temperature)
     except FlatLandsDataError:
         raise
     except ValueError as error:  # options the method does not take

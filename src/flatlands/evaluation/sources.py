@@ -121,7 +121,7 @@ class PredictionSamples:
         return np.stack(batch)
 
 
-SAMPLER_OPTIONS: tuple[str, ...] = ("steps", "guidance")
+SAMPLER_OPTIONS: tuple[str, ...] = ("steps", "guidance", "temperature")
 
 
 def check_sampler_options(name: str, options: dict[str, Any]) -> None:
@@ -142,8 +142,8 @@ def method_source(name: str, checkpoint: str | None, samples: int, seed: int,
 
     A learned method with no ``checkpoint`` uses the default shipped model for the
     conditioning (the row is named by its id). ``options`` whose value is None are
-    dropped; sampler options (``steps``, ``guidance``) given to a method without a sampler
-    raise ``ValueError``.
+    dropped; sampler options (``steps``, ``guidance``, ``temperature``) given to a method
+    without a sampler raise ``ValueError``.
     """
     options = {key: value for key, value in options.items() if value is not None}
     check_sampler_options(name, options)

@@ -71,16 +71,19 @@ class SamplerMethod(LearnedMethod):
         device: where the network runs.
         steps: sampler steps (default: the method's paper value, 50 or 25).
         guidance: classifier-free guidance scale s (default 2.0).
+        temperature: factor tau on the initial noise (default 1: the learned posterior;
+            tau < 1 draws samples nearer the mode, tau = 0 one deterministic sample).
         sequential: one sample and one pass per forward (slow reference).
     """
 
     stochastic: ClassVar[bool] = True
-    sampler_options: ClassVar[tuple[str, ...]] = ("steps", "guidance")
+    sampler_options: ClassVar[tuple[str, ...]] = ("steps", "guidance", "temperature")
 
     def __init__(
         self, model: LoadedModel, batch_size: int = 16,
         device: str | torch.device | None = None, steps: int | None = None,
         guidance: float | None = None, sequential: bool = False,
+        temperature: float | None = None,
     ) -> None:
         super().__init__(model, batch_size=batch_size, device=device)
         family = model.family
@@ -93,12 +96,20 @@ class SamplerMethod(LearnedMethod):
             raise ValueError(f"steps must be >= 1, got {self.steps}")
         if self.guidance < 0:
             raise ValueError(f"guidance must be >= 0, got {self.guidance}")
+        self.temperature = 1.0 if temperature is None else float(temperature)
+        if not 0 <= self.temperature < float("inf"):
+            raise ValueError(f"temperature must be a finite value >= 0, got {self.temperature}")
         self.sequential = sequential
         self.stats = SamplingStats()
 
     def settings(self) -> dict[str, Any]:
-        """The sampler settings that determine the samples, and the NFE they cost."""
-        return {"steps": self.steps, "guidance": self.guidance, "nfe": self.nfe}
+        """The sampler settings that determine the samples, and the NFE they cost (the
+        temperature only when it is not 1)."""
+        settings: dict[str, Any] = {"steps": self.steps, "guidance": self.guidance,
+                                    "nfe": self.nfe}
+        if self.temperature != 1.0:
+            settings["temperature"] = self.temperature
+        return settings
 
     @property
     def nfe(self) -> int:
@@ -113,6 +124,8 @@ class SamplerMethod(LearnedMethod):
             changed.append(f"steps {self.steps}")
         if self.guidance != self.family.default_guidance:
             changed.append(f"s {self.guidance:g}")
+        if self.temperature != 1.0:
+            changed.append(f"T {self.temperature:g}")
         return f" [{', '.join(changed)}]" if changed else ""
 
     def sample_signal(self, observed_floor: Tensor, unobserved: Tensor, noise: Tensor) -> Tensor:
@@ -168,6 +181,8 @@ class SamplerMethod(LearnedMethod):
                 torch.from_numpy(np.ascontiguousarray(unobserved[chunk]))[:, None], factor)
             count = observed_r.shape[0]
             noise = sample_noise(seeds[chunk], samples, resolution).flatten(0, 1)
+            if self.temperature != 1.0:
+                noise = noise * self.temperature
 
             def rows(maps: Tensor) -> Tensor:  # (n, 1, r, r) -> (n K, 1, r, r)
                 return maps.float().repeat_interleave(samples, dim=0).to(self.device)

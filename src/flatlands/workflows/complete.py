@@ -48,7 +48,7 @@ class CompleteTask:
         samples: K completions per frame (>= 1; None: 4 for a shipped default sampler,
             else 1).
         seed: run seed.
-        steps, guidance: sampler settings (None: the method's defaults).
+        steps, guidance, temperature: sampler settings (None: the method's defaults).
         depth: metric depth file (a folder in batch mode); None: Depth Pro estimates it.
         depth_scale: stored depth units per metre (16-bit PNG depth).
         intrinsics: pinhole ``(fx, fy, cx, cy)`` in pixels.
@@ -70,6 +70,7 @@ class CompleteTask:
     checkpoint: str | None = None
     steps: int | None = None
     guidance: float | None = None
+    temperature: float | None = None
     depth: str | None = None
     depth_scale: float | None = None
     intrinsics: tuple[float, float, float, float] | None = None
@@ -187,7 +188,9 @@ def _build_method(task: CompleteTask) -> Any:
     from flatlands.methods import create_method, method_classes
 
     options = {key: value for key, value in (("steps", task.steps),
-                                             ("guidance", task.guidance)) if value is not None}
+                                             ("guidance", task.guidance),
+                                             ("temperature", task.temperature))
+               if value is not None}
     cls = method_classes().get(task.method)
     if cls is not None and cls.needs_checkpoint and task.device is not None:
         options["device"] = task.device
