@@ -112,7 +112,7 @@ def test_samples_keep_the_evidence_differ_and_repeat_under_a_seed(folders):
                                                    seed=[1, 2]))
     # unguided: one network row per solver evaluation
     assert method.stats.network_rows == method.nfe == 6
-    assert create_method("fm_residual", folders["random"], device="cpu").steps == 25
+    assert create_method("fm_residual", folders["random"], device="cpu").steps == 5
 
 
 def test_training_moves_the_denoiser_and_never_the_mean(folders):

@@ -131,11 +131,14 @@ def residual_condition(observed_floor: Tensor, unobserved: Tensor, mean_signal: 
 
 @register_family
 class ResidualFlowFamily(HeunSamplerFamily):
-    """Flow matching of the residual around a frozen U-Net; Heun 25 steps, unguided."""
+    """Flow matching of the residual around a frozen U-Net; Heun 5 steps, unguided."""
 
     name: ClassVar[str] = "fm_residual"
     config_class: ClassVar[type] = ResidualFMConfig
-    default_steps: ClassVar[int] = 25
+    default_steps: ClassVar[int] = 5
+    """Chosen by measurement (the shipped model, K = 4, 64 procedural test observations,
+    open): MES 0.1349 / 0.1331 / 0.1322 at 2 / 5 / 25 steps, first-sample IoU 0.800 /
+    0.785 / 0.750; 5 steps keep the MES within 1 % of 25 at a fifth of the work."""
     default_guidance: ClassVar[float] = 0.0
     validation_steps: ClassVar[int] = 5
 

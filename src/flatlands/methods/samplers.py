@@ -221,6 +221,6 @@ class FMXAttnMethod(SamplerMethod):
 @register_method
 class ResidualFMMethod(SamplerMethod):
     """Ours: flow matching of the residual around a frozen U-Net's mean
-    (:mod:`flatlands.inference.residual`): Heun 25 steps, unguided."""
+    (:mod:`flatlands.inference.residual`): Heun 5 steps, unguided."""
 
     name = "fm_residual"

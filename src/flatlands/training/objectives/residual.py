@@ -68,7 +68,7 @@ class ResidualFMRecipe:
 
 @register_objective
 class ResidualFMObjective(FlowMatchingRecipe, ResidualFlowFamily):
-    """Flow matching of the residual around a frozen U-Net; Heun 25 steps, unguided."""
+    """Flow matching of the residual around a frozen U-Net; Heun 5 steps, unguided."""
 
     recipe_class = ResidualFMRecipe
     recipe: ResidualFMRecipe
