@@ -50,8 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_method_arguments(parser, required=False, samples_default=None,
                          method_help="registered method (default: the shipped model for "
                          "camera frames, flatlands models)",
-                         samples_help="samples K per frame (default: 4 with a shipped "
-                         "default sampler, else 1)")
+                         samples_help="samples K per frame (default: 4 for a stochastic "
+                         "method, else 1)")
     parser.add_argument("--out", required=True, metavar="OUT", help="output folder")
     parser.add_argument("--range", type=POSITIVE_REAL, default=None, metavar="M", dest="range_m",
                         help="valid region V: the disc of this radius (metres) around the "

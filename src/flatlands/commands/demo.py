@@ -26,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="registered method (default: the shipped model for frames)")
     parser.add_argument("--checkpoint", default=None, help="its model folder or run")
     parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=None,
-                        help="samples K (default: 4 with a shipped sampler, else 1)")
+                        help="samples K (default: 4 for a stochastic method, else 1)")
     parser.add_argument("--overwrite", action="store_true", help="replace OUT")
     parser.set_defaults(func=run)
 

@@ -412,18 +412,20 @@ sampler (its posterior; a deterministic model gives one completion)."""
 
 def resolve_method(task: CompleteTask) -> CompleteTask:
     """``task`` with a method, a checkpoint and K: with no method, the shipped model for
-    frames (K = 4 for a sampler, 1 for a deterministic model); a learned method with no
-    checkpoint loads its shipped open model when the method is built.
+    frames; with no K, 4 for a stochastic method and 1 for a deterministic one; a learned
+    method with no checkpoint loads its shipped open model when the method is built.
 
     Raises:
         FlatLandsDataError: no method given and none ships.
     """
     if task.method is not None:
-        task = replace(task, samples=1 if task.samples is None else task.samples)
         from flatlands.methods import method_classes
         from flatlands.methods.registry import shipped_checkpoint
 
         cls = method_classes().get(task.method)
+        if task.samples is None:  # a sampler's posterior needs several samples
+            stochastic = cls is not None and cls.stochastic
+            task = replace(task, samples=DEFAULT_SAMPLES if stochastic else 1)
         if task.checkpoint is None and cls is not None and cls.needs_checkpoint:
             try:  # recorded in summary.json: which shipped model completed the frame
                 task = replace(task, checkpoint=str(shipped_checkpoint(task.method, "open")))
