@@ -44,7 +44,7 @@ class DemoTask:
         seed: the scene seed (the scene and pose), and the run seed of the samples.
         method: registered completion method (None: the shipped model for frames).
         checkpoint: its model folder (None: the shipped one).
-        samples: K (None: 4 with the shipped default, else 1).
+        samples: K (None: 4 for a stochastic method, else 1).
         overwrite: replace an existing ``out``.
     """
 
