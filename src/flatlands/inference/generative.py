@@ -161,7 +161,7 @@ class SamplerFamily(ModelFamily):
             the final floor signal, float ``(B, 1, r, r)`` (sign = floor decision).
         """
         scale = self.default_guidance if guidance is None else float(guidance)
-        condition = model_input(observed_floor, unobserved)
+        condition, offset = self.sampling_condition(generator, observed_floor, unobserved)
 
         if batched:
             guided = classifier_free_guidance(generator, scale)
@@ -176,9 +176,27 @@ class SamplerFamily(ModelFamily):
         def function(signal: Tensor, time: Tensor) -> Tensor:
             return guided(signal, time, condition)
 
-        evidence_clamp = EvidenceClamp(to_signal(observed_floor), unobserved < 0.5,
-                                       noise) if clamp else None
-        return self.solve(function, noise.float(), self.steps_or_default(steps), evidence_clamp)
+        evidence = to_signal(observed_floor)
+        if offset is not None:
+            evidence = evidence - offset
+        evidence_clamp = EvidenceClamp(evidence, unobserved < 0.5, noise) if clamp else None
+        signal = self.solve(function, noise.float(), self.steps_or_default(steps),
+                            evidence_clamp)
+        return signal if offset is None else offset + signal
+
+    def sampling_condition(
+        self, generator: nn.Module | Callable[[Tensor, Tensor, Tensor], Tensor],
+        observed_floor: Tensor, unobserved: Tensor,
+    ) -> tuple[Tensor, Tensor | None]:
+        """The network's condition and the offset the solved path is relative to.
+
+        Returns:
+            ``(c, None)``: ``c = [F_obs, U]`` float ``(B, 2, r, r)`` and no offset (the path
+            ends at the floor signal itself). A family whose path ends at a residual gives
+            the offset ``m`` (``(B, 1, r, r)``): the sample is ``m`` plus the solved path, and
+            the observed cells are clamped to the evidence minus ``m``.
+        """
+        return model_input(observed_floor, unobserved), None
 
     def predict(self, generator: nn.Module, observed_floor: Tensor, unobserved: Tensor) -> Tensor:
         """One sample's floor probability from fixed noise with :attr:`validation_steps`

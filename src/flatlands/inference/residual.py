@@ -36,7 +36,7 @@ from flatlands.inference.family import (
 from flatlands.inference.generative import HeunSamplerFamily
 from flatlands.networks import UNet, UNetConfig
 from flatlands.networks.denoiser import DenoiserUNet, DenoiserUNetConfig
-from flatlands.sampling import CountedFunction, EvidenceClamp, to_signal
+from flatlands.sampling import CountedFunction
 
 MEAN_FIELD = "mean"
 """The key of the mean U-Net's config in the saved model object."""
@@ -149,41 +149,15 @@ class ResidualFlowFamily(HeunSamplerFamily):
     def build_modules(self) -> dict[str, nn.Module]:
         return {"generator": ResidualDenoiser(self.model_config)}
 
-    @torch.no_grad()
-    def sample(
-        self,
-        generator: nn.Module | CountedFunction,
-        observed_floor: Tensor,
+    def sampling_condition(
+        self, generator: nn.Module | CountedFunction, observed_floor: Tensor,
         unobserved: Tensor,
-        noise: Tensor,
-        steps: int | None = None,
-        guidance: float | None = None,
-        clamp: bool = True,
-        batched: bool = True,
-    ) -> Tensor:
-        """Draw one sample ``m + r`` per row of ``noise`` (arguments as
-        :meth:`SamplerFamily.sample`; ``generator`` a :class:`ResidualDenoiser`, or one
-        wrapped in a :class:`~flatlands.sampling.CountedFunction`)."""
+    ) -> tuple[Tensor, Tensor | None]:
+        """``([F_obs, U, m], m)``: the U-Net's mean signal ``m`` is both in the condition
+        and the offset the residual path is added to (``generator`` a
+        :class:`ResidualDenoiser`, or one wrapped in a
+        :class:`~flatlands.sampling.CountedFunction` or in DDP)."""
         module = generator.function if isinstance(generator, CountedFunction) else generator
+        module = getattr(module, "module", module)  # DDP-wrapped in training
         mean_signal = module.mean_signal(observed_floor.float(), unobserved.float())
-        condition = residual_condition(observed_floor, unobserved, mean_signal)
-        scale = self.default_guidance if guidance is None else float(guidance)
-        null = torch.zeros_like(condition)
-
-        def function(signal: Tensor, time: Tensor) -> Tensor:
-            if scale == 0:
-                return generator(signal, time, condition)
-            if batched:
-                both = generator(torch.cat([signal, signal]), torch.cat([time, time]),
-                                 torch.cat([condition, null]))
-                conditional, unconditional = both.chunk(2)
-            else:
-                conditional = generator(signal, time, condition)
-                unconditional = generator(signal, time, null)
-            return (1 + scale) * conditional - scale * unconditional
-
-        evidence_clamp = EvidenceClamp(to_signal(observed_floor) - mean_signal,
-                                       unobserved < 0.5, noise) if clamp else None
-        residual = self.solve(function, noise.float(), self.steps_or_default(steps),
-                              evidence_clamp)
-        return mean_signal + residual
+        return residual_condition(observed_floor, unobserved, mean_signal), mean_signal

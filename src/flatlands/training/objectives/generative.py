@@ -28,7 +28,6 @@ import torch
 from torch import Tensor, nn
 from torch.optim import Optimizer
 
-from flatlands.inference.evidence import model_input
 from flatlands.inference.generative import (
     VALIDATION_NOISE_SEED,
     DiffusionConfig,
@@ -91,11 +90,15 @@ class GenerativeObjective(Objective):
     def build_modules(self) -> dict[str, nn.Module]:
         """``generator`` (the network that samples); with EMA also ``online`` (the trained
         weights), the generator then being their moving average (no gradients)."""
-        network = DenoiserUNet(self.network_config)
+        network = self.fresh_network()
         if not self.recipe.ema_decay:
             return {"generator": network}
         average = copy.deepcopy(network).requires_grad_(False)
         return {"generator": average, "online": network}
+
+    def fresh_network(self) -> nn.Module:
+        """The family's sampling network, freshly initialised (the denoiser)."""
+        return DenoiserUNet(self.network_config)
 
     def optimizer_modules(self) -> dict[str, list[str]]:
         return {"generator": ["online" if self.recipe.ema_decay else "generator"]}
@@ -154,12 +157,18 @@ class GenerativeObjective(Objective):
 
     def loss(self, generator: nn.Module, batch: dict[str, Tensor]) -> Tensor:
         """The masked MSE of one random path point per observation (draws its condition
-        dropout, noise and times from the global torch RNG)."""
-        condition = model_input(batch["observed_floor"], batch["unobserved"])
-        keep = torch.rand(condition.shape[0], device=condition.device)
-        keep = (keep >= self.recipe.condition_dropout).to(condition.dtype)
-        condition = condition * keep[:, None, None, None]
+        dropout, noise and times from the global torch RNG). The path ends at the floor
+        signal minus the family's offset (:meth:`SamplerFamily.sampling_condition`; none
+        but for a residual sampler)."""
+        condition, offset = self.sampling_condition(generator, batch["observed_floor"],
+                                                    batch["unobserved"])
+        if self.recipe.condition_dropout:
+            keep = torch.rand(condition.shape[0], device=condition.device)
+            keep = (keep >= self.recipe.condition_dropout).to(condition.dtype)
+            condition = condition * keep[:, None, None, None]
         clean = to_signal(batch["floor"])
+        if offset is not None:
+            clean = clean - offset
         signal, time, target = self.training_pair(clean, torch.randn_like(clean))
         return masked_mse(generator(signal, time, condition), target, batch["eval_mask"])
 

@@ -10,11 +10,9 @@ updated; each step draws the OT path point ``r_t = (1 - t) z + t r_1`` of the re
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import torch
 from torch import Tensor, nn
 
 from flatlands.errors import FlatLandsDataError
@@ -22,48 +20,27 @@ from flatlands.inference.model_folder import load_model
 from flatlands.inference.residual import (
     ResidualDenoiser,
     ResidualFlowFamily,
-    residual_condition,
 )
-from flatlands.sampling import to_signal
-from flatlands.training.objective import masked_mse, register_objective
-from flatlands.training.objectives.generative import (
-    EMA_DECAY,
-    FlowMatchingRecipe,
-)
+from flatlands.training.objective import register_objective
+from flatlands.training.objectives.generative import FlowMatchingRecipe, GenerativeRecipe
 from flatlands.zoo import model_by_id, shipped_models
 
 
 @dataclass(frozen=True)
-class ResidualFMRecipe:
-    """The residual sampler's training options.
+class ResidualFMRecipe(GenerativeRecipe):
+    """The residual sampler's training options: the samplers' (:class:`GenerativeRecipe`,
+    with the presets' weight averaging) and its mean U-Net.
 
     Attributes:
+        condition_dropout: as the samplers', but 0 by default: the sampler runs unguided,
+            so no null model is needed.
         mean_model: the trained ``unet`` whose probability is the mean: a model or run
             folder, or a shipped model id (``flatlands models``); ``flatlands train`` fills
             in the shipped U-Net of the conditioning when it is not given.
-        condition_dropout: probability that an observation's condition is zeroed (0: the
-            sampler runs unguided, so no null model is needed).
-        ema_decay: > 0 keeps an exponential moving average of the weights, the network
-            that validates, is saved and samples.
     """
 
-    mean_model: str = ""
     condition_dropout: float = 0.0
-    ema_decay: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.condition_dropout < 1.0:
-            raise ValueError(f"condition_dropout must be in [0, 1), got {self.condition_dropout}")
-        if not 0.0 <= self.ema_decay < 1.0:
-            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
-
-    @classmethod
-    def paper(cls) -> ResidualFMRecipe:
-        return cls(ema_decay=EMA_DECAY)
-
-    @classmethod
-    def cpu(cls) -> ResidualFMRecipe:
-        return cls(ema_decay=EMA_DECAY)
+    mean_model: str = ""
 
 
 @register_objective
@@ -73,21 +50,17 @@ class ResidualFMObjective(FlowMatchingRecipe, ResidualFlowFamily):
     recipe_class = ResidualFMRecipe
     recipe: ResidualFMRecipe
 
-    def build_modules(self) -> dict[str, nn.Module]:
-        """``generator`` (with EMA the average) and ``online``, each a
-        :class:`ResidualDenoiser` whose U-Net holds ``mean_model``'s weights (frozen).
+    def fresh_network(self) -> nn.Module:
+        """A :class:`ResidualDenoiser` whose U-Net holds ``mean_model``'s weights (frozen);
+        :meth:`build_modules` makes it ``generator`` (with EMA the average) and ``online``.
 
         Raises:
             ValueError: no ``mean_model``, or one that is not a U-Net of the configured
                 architecture.
         """
         network = ResidualDenoiser(self.model_config)
-        network.mean.load_state_dict(self.mean_state())
-        network.mean.requires_grad_(False)
-        if not self.recipe.ema_decay:
-            return {"generator": network}
-        average = copy.deepcopy(network).requires_grad_(False)
-        return {"generator": average, "online": network}
+        network.mean.load_state_dict(self.mean_state())  # frozen by ResidualDenoiser
+        return network
 
     def mean_state(self) -> dict[str, Tensor]:
         """The mean U-Net's weights, read from ``mean_model`` and checked against the
@@ -109,17 +82,3 @@ class ResidualFMObjective(FlowMatchingRecipe, ResidualFlowFamily):
             raise ValueError(f"mean_model {folder} has the U-Net {loaded.family.model_config}, "
                              f"not the configured {self.model_config.mean}")
         return loaded.generator.state_dict()
-
-    def loss(self, generator: nn.Module, batch: dict[str, Tensor]) -> Tensor:
-        """The masked MSE of one random path point of the residual per observation."""
-        observed_floor, unobserved = batch["observed_floor"], batch["unobserved"]
-        module = getattr(generator, "module", generator)  # DDP-wrapped
-        mean_signal = module.mean_signal(observed_floor, unobserved)
-        condition = residual_condition(observed_floor, unobserved, mean_signal)
-        if self.recipe.condition_dropout:
-            keep = torch.rand(condition.shape[0], device=condition.device)
-            keep = (keep >= self.recipe.condition_dropout).to(condition.dtype)
-            condition = condition * keep[:, None, None, None]
-        residual = to_signal(batch["floor"]) - mean_signal
-        signal, time, target = self.training_pair(residual, torch.randn_like(residual))
-        return masked_mse(generator(signal, time, condition), target, batch["eval_mask"])
