@@ -9,6 +9,7 @@ from types import ModuleType
 from typing import Any
 
 from flatlands.errors import FlatLandsDataError
+from flatlands.inference import RUNTIMES
 from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.observation import CONDITIONINGS
 
@@ -114,6 +115,16 @@ def add_method_arguments(parser: argparse.ArgumentParser, required: bool,
                         help="samplers: factor on the initial noise (default 1, the learned "
                         "posterior; below 1 samples nearer the mode, 0 one deterministic "
                         "sample)")
+    add_runtime_argument(parser)
+
+
+def add_runtime_argument(parser: argparse.ArgumentParser) -> None:
+    """``--runtime {torch,onnx}``: where a learned method's network runs."""
+    parser.add_argument("--runtime", choices=RUNTIMES, default=None,
+                        help="network runtime of a learned method: torch (default) or onnx "
+                        "(exported once to ~/.cache/flatlands/onnx, or $FLATLANDS_CACHE/onnx, "
+                        "and run by ONNX Runtime on the CPU; the onnx extra); no effect on "
+                        "the naive methods")
 
 
 def add_conditioning_argument(parser: argparse.ArgumentParser, default: str | None = "paper"

@@ -79,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
         fixed = {other: getattr(args, other)[0]} if getattr(args, other) else {}
         if args.temperature is not None:
             fixed["temperature"] = args.temperature
+        if args.runtime is not None:
+            fixed["runtime"] = args.runtime
         try:
             check_sampler_options(args.method, {parameter: 1, **fixed})
         except ValueError as error:
@@ -97,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
                 args.conditioning or "paper",
                 steps=args.steps[0] if args.steps else None,
                 guidance=args.guidance[0] if args.guidance else None,
-                temperature=args.temperature)
+                temperature=args.temperature, runtime=args.runtime)
         except ValueError as error:
             parser.error(str(error))
     summary = evaluate(args.data, source, args.out, **options)

@@ -143,11 +143,14 @@ def method_source(name: str, checkpoint: str | None, samples: int, seed: int,
     A learned method with no ``checkpoint`` uses the default shipped model for the
     conditioning (the row is named by its id). ``options`` whose value is None are
     dropped; sampler options (``steps``, ``guidance``, ``temperature``) given to a method
-    without a sampler raise ``ValueError``.
+    without a sampler raise ``ValueError``; ``runtime`` is dropped for a method without a
+    network.
     """
     options = {key: value for key, value in options.items() if value is not None}
     check_sampler_options(name, options)
     cls = method_classes().get(name)
+    if cls is not None and not cls.needs_checkpoint:
+        options.pop("runtime", None)
     if checkpoint is None and cls is not None and cls.needs_checkpoint:
         checkpoint = str(shipped_checkpoint(name, conditioning))  # names the row: the model id
     try:

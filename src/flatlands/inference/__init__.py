@@ -6,5 +6,11 @@
   rule) and the registry by method name;
 - :mod:`~flatlands.inference.deterministic`: ``unet``, ``pconv_unet``, ``lama``;
 - :mod:`~flatlands.inference.generative`: the samplers (solver + guidance + clamping);
-- :mod:`~flatlands.inference.model_folder`: checked loading of model folders.
+- :mod:`~flatlands.inference.model_folder`: checked loading of model folders;
+- :mod:`~flatlands.inference.onnx_runtime`: the networks exported to and run by ONNX
+  Runtime (:data:`RUNTIMES`).
 """
+
+RUNTIMES: tuple[str, ...] = ("torch", "onnx")
+"""The network runtimes: PyTorch itself, or ONNX Runtime on the CPU (here, so the command
+line can name them without importing torch)."""

@@ -21,6 +21,7 @@ self-contained.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
@@ -115,12 +116,19 @@ class ResidualDenoiser(nn.Module):
     def forward(self, signal: Tensor, time: Tensor, condition: Tensor) -> Tensor:
         return self.denoiser(signal, time, condition)
 
-    @torch.no_grad()
     def mean_signal(self, observed_floor: Tensor, unobserved: Tensor) -> Tensor:
         """``m = 2 sigmoid(U-Net) - 1``, float32 ``(N, 1, h, w)``, from float ``(N, 1, h, w)``
         evidence in {0, 1}."""
-        logits = self.mean(model_input(observed_floor, unobserved))
-        return 2 * torch.sigmoid(logits.float()) - 1
+        return mean_signal_of(self.mean, observed_floor, unobserved)
+
+
+@torch.no_grad()
+def mean_signal_of(mean: Callable[[Tensor], Tensor], observed_floor: Tensor,
+                   unobserved: Tensor) -> Tensor:
+    """``m = 2 sigmoid(mean([F_obs, U])) - 1``, float32 ``(N, 1, h, w)``: the mean signal of
+    a U-Net (a module, or its exported graph) from float ``(N, 1, h, w)`` evidence."""
+    logits = mean(model_input(observed_floor, unobserved))
+    return 2 * torch.sigmoid(logits.float()) - 1
 
 
 def residual_condition(observed_floor: Tensor, unobserved: Tensor, mean_signal: Tensor

@@ -32,6 +32,7 @@ from torch.func import functional_call, stack_module_state
 
 from flatlands.inference.evidence import model_input, pool_evidence
 from flatlands.inference.model_folder import load_model
+from flatlands.inference.onnx_runtime import RUNTIMES, onnx_logit_network
 from flatlands.methods.base import CompletionMethod
 from flatlands.methods.learned import default_device
 from flatlands.methods.registry import register_method
@@ -77,6 +78,8 @@ class LamaEnsemble(CompletionMethod):
             :func:`~flatlands.inference.evidence.pool_evidence` (as in training).
         batch_size: observations per vectorised forward (each runs all needed members).
         device: where the members run (default: CUDA when available, else the CPU).
+        runtime: ``"torch"`` (the vectorised forward) or ``"onnx"``: each member exported
+            once (cached) and run by ONNX Runtime on the CPU, one after another.
     """
 
     name: ClassVar[str] = "lama_ensemble"
@@ -85,7 +88,7 @@ class LamaEnsemble(CompletionMethod):
 
     def __init__(
         self, members: Sequence[nn.Module], resolution: int, batch_size: int = 32,
-        device: str | torch.device | None = None,
+        device: str | torch.device | None = None, runtime: str = "torch",
     ) -> None:
         if not members:
             raise ValueError("an ensemble needs at least one member")
@@ -94,7 +97,7 @@ class LamaEnsemble(CompletionMethod):
         configs = {repr(getattr(member, "config", None)) for member in members}
         if len(configs) > 1:
             raise ValueError(f"ensemble members differ in architecture: {sorted(configs)}")
-        self.device = torch.device(device) if device is not None else default_device()
+        self.device = torch.device(device) if device is not None else default_device(runtime)
         self.resolution = int(resolution)
         self.batch_size = int(batch_size)
         members = [member.to(self.device).eval() for member in members]
@@ -104,6 +107,17 @@ class LamaEnsemble(CompletionMethod):
         self.buffers = buffers
         # a weightless copy whose forward runs on the stacked weights
         self._template = copy.deepcopy(members[0]).to("meta")
+        if runtime not in RUNTIMES:
+            raise ValueError(f"runtime must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
+        if runtime == "onnx" and self.device.type != "cpu":
+            raise ValueError(f"--runtime onnx runs on the CPU, not on {self.device}")
+        self.runtime = runtime
+        self._onnx_members = [onnx_logit_network(member, MEMBER_METHOD, self.resolution)
+                              for member in members] if runtime == "onnx" else []
+
+    def settings(self) -> dict[str, Any]:
+        """The runtime, when it is not PyTorch (its outputs agree within 1e-4)."""
+        return {"runtime": self.runtime} if self.runtime != "torch" else {}
 
     @property
     def size(self) -> int:
@@ -113,15 +127,16 @@ class LamaEnsemble(CompletionMethod):
     @classmethod
     def from_checkpoint(cls, path: str | Path, **options: Any) -> LamaEnsemble:
         """Load every ``path/member_*`` (a LaMa run or model folder) with
-        :func:`~flatlands.inference.model_folder.load_model`; ``options`` are ``batch_size`` and
-        ``device``.
+        :func:`~flatlands.inference.model_folder.load_model`; ``options`` are ``batch_size``,
+        ``device`` and ``runtime``.
 
         Raises:
             FileNotFoundError: no member folder.
             ValueError: a member is not a LaMa model, or the members' resolutions differ.
         """
         device = options.pop("device", None)
-        device = torch.device(device) if device is not None else default_device()
+        device = torch.device(device) if device is not None else default_device(
+            options.get("runtime", "torch"))
         loaded = [load_model(folder, device=device) for folder in member_folders(path)]
         for model in loaded:
             if model.family.name != MEMBER_METHOD:
@@ -158,6 +173,10 @@ class LamaEnsemble(CompletionMethod):
         parameters = {key: value[:count] for key, value in self.parameters.items()}
         buffers = {key: value[:count] for key, value in self.buffers.items()}
         network_input = model_input(observed_floor, unobserved).to(self.device)
+        if self._onnx_members:
+            logits = torch.stack([member(network_input)
+                                  for member in self._onnx_members[:count]])
+            return torch.sigmoid(logits.float())
         with torch.no_grad():
             logits = torch.vmap(self._forward, in_dims=(0, 0, None))(
                 parameters, buffers, network_input

@@ -10,6 +10,7 @@ batched, and returns the floor probability ``(N, 1, r, r)``; the base class upsa
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -18,13 +19,15 @@ import torch
 
 from flatlands.inference.evidence import pool_evidence
 from flatlands.inference.model_folder import LoadedModel, load_model
+from flatlands.inference.onnx_runtime import RUNTIMES, onnx_generator
 from flatlands.methods.base import CompletionMethod
 from flatlands.methods.registry import register_method
 
 
-def default_device() -> torch.device:
-    """CUDA when available, else the CPU."""
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+def default_device(runtime: str = "torch") -> torch.device:
+    """CUDA when available and the runtime is PyTorch, else the CPU (ONNX Runtime runs
+    there)."""
+    return torch.device("cuda" if runtime == "torch" and torch.cuda.is_available() else "cpu")
 
 
 class LearnedMethod(CompletionMethod):
@@ -34,13 +37,16 @@ class LearnedMethod(CompletionMethod):
         model: the loaded model (its family must be :attr:`name`).
         batch_size: observations per forward pass.
         device: where the network runs (default: :func:`default_device`).
+        runtime: ``"torch"`` runs the network in PyTorch; ``"onnx"`` exports it once
+            (cached) and runs it in ONNX Runtime on the CPU
+            (:mod:`flatlands.inference.onnx_runtime`); same outputs within 1e-4.
     """
 
     needs_checkpoint: ClassVar[bool] = True
 
     def __init__(
         self, model: LoadedModel, batch_size: int = 32,
-        device: str | torch.device | None = None,
+        device: str | torch.device | None = None, runtime: str = "torch",
     ) -> None:
         if model.family.name != self.name:
             raise ValueError(f"checkpoint {model.folder} holds a {model.family.name!r} model, "
@@ -49,15 +55,32 @@ class LearnedMethod(CompletionMethod):
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         self.model = model
         self.batch_size = batch_size
-        self.device = torch.device(device) if device is not None else default_device()
+        self.device = torch.device(device) if device is not None else default_device(runtime)
         for module in model.modules.values():
             module.to(self.device).eval()
+        self.runtime = runtime
+        self.network = self._network(model, runtime)
+
+    def _network(self, model: LoadedModel, runtime: str) -> Callable[..., torch.Tensor]:
+        """The generator in the chosen runtime (the torch module, or its ONNX graph)."""
+        if runtime not in RUNTIMES:
+            raise ValueError(f"runtime must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
+        if runtime == "torch":
+            return model.generator
+        if self.device.type != "cpu":
+            raise ValueError(f"--runtime onnx runs on the CPU, not on {self.device}")
+        return onnx_generator(model)
+
+    def settings(self) -> dict[str, Any]:
+        """The runtime, when it is not PyTorch (its outputs agree within 1e-4)."""
+        return {"runtime": self.runtime} if self.runtime != "torch" else {}
 
     @classmethod
     def from_checkpoint(cls, path: Path, **options: Any) -> LearnedMethod:
         """Load a model folder, or a run folder's ``best/`` (else ``last/``)."""
         device = options.pop("device", None)
-        device = torch.device(device) if device is not None else default_device()
+        device = torch.device(device) if device is not None else default_device(
+            options.get("runtime", "torch"))
         return cls(load_model(path, device=device), device=device, **options)
 
     @property
@@ -84,8 +107,7 @@ class LearnedMethod(CompletionMethod):
             raise ValueError(f"evidence of {height} x {width} does not pool to the model's "
                              f"{self.resolution} x {self.resolution}")
         factor = height // self.resolution
-        generator = self.model.generator
-        generator.eval()
+        generator = self.network
         outputs: list[np.ndarray] = []
         for start in range(0, observed_floor.shape[0], self.batch_size):
             chunk = slice(start, start + self.batch_size)

@@ -74,6 +74,7 @@ class SamplerMethod(LearnedMethod):
         temperature: factor tau on the initial noise (default 1: the learned posterior;
             tau < 1 draws samples nearer the mode, tau = 0 one deterministic sample).
         sequential: one sample and one pass per forward (slow reference).
+        runtime: ``"torch"`` or ``"onnx"`` (see :class:`LearnedMethod`).
     """
 
     stochastic: ClassVar[bool] = True
@@ -83,9 +84,9 @@ class SamplerMethod(LearnedMethod):
         self, model: LoadedModel, batch_size: int = 16,
         device: str | torch.device | None = None, steps: int | None = None,
         guidance: float | None = None, sequential: bool = False,
-        temperature: float | None = None,
+        temperature: float | None = None, runtime: str = "torch",
     ) -> None:
-        super().__init__(model, batch_size=batch_size, device=device)
+        super().__init__(model, batch_size=batch_size, device=device, runtime=runtime)
         family = model.family
         if not isinstance(family, SamplerFamily):
             raise TypeError(f"{model.folder}: {family.name!r} is not a sampler")
@@ -109,7 +110,7 @@ class SamplerMethod(LearnedMethod):
                                     "nfe": self.nfe}
         if self.temperature != 1.0:
             settings["temperature"] = self.temperature
-        return settings
+        return {**settings, **super().settings()}
 
     @property
     def nfe(self) -> int:
@@ -134,7 +135,7 @@ class SamplerMethod(LearnedMethod):
         Batched: one call of the family's sampler over all rows. Sequential: each row
         alone, the guided and null passes as separate forwards.
         """
-        generator = CountedFunction(self.model.generator)
+        generator = CountedFunction(self.network)
         if not self.sequential:
             rows = [self.family.sample(generator, observed_floor, unobserved, noise,
                                           self.steps, self.guidance)]
@@ -171,7 +172,6 @@ class SamplerMethod(LearnedMethod):
             raise ValueError(f"evidence of {height} x {width} does not pool to the model's "
                              f"{resolution} x {resolution}")
         factor = height // resolution
-        self.model.generator.eval()
         self.stats = SamplingStats()
         outputs: list[np.ndarray] = []
         for start in range(0, observed_floor.shape[0], self.batch_size):

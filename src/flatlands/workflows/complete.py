@@ -49,6 +49,7 @@ class CompleteTask:
             else 1).
         seed: run seed.
         steps, guidance, temperature: sampler settings (None: the method's defaults).
+        runtime: a learned method's network runtime, ``torch`` or ``onnx`` (None: torch).
         depth: metric depth file (a folder in batch mode); None: Depth Pro estimates it.
         depth_scale: stored depth units per metre (16-bit PNG depth).
         intrinsics: pinhole ``(fx, fy, cx, cy)`` in pixels.
@@ -71,6 +72,7 @@ class CompleteTask:
     steps: int | None = None
     guidance: float | None = None
     temperature: float | None = None
+    runtime: str | None = None
     depth: str | None = None
     depth_scale: float | None = None
     intrinsics: tuple[float, float, float, float] | None = None
@@ -194,6 +196,8 @@ def _build_method(task: CompleteTask) -> Any:
     cls = method_classes().get(task.method)
     if cls is not None and cls.needs_checkpoint and task.device is not None:
         options["device"] = task.device
+    if cls is not None and cls.needs_checkpoint and task.runtime is not None:
+        options["runtime"] = task.runtime
     try:
         check_sampler_options(task.method, options)
         return create_method(task.method, task.checkpoint, conditioning="open", **options)
