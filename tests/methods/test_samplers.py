@@ -190,3 +190,27 @@ def test_temperature_scales_the_initial_noise(folders):
                                atol=1e-5)
     with pytest.raises(ValueError, match="temperature"):
         create_method("flow_matching", folders["flow_matching"], temperature=-1.0)
+
+
+@pytest.mark.parametrize("steps", [1, 2, 4])
+def test_the_euler_solver_costs_one_evaluation_per_step(folders, steps):
+    observed_floor, unobserved = _evidence(2)
+    method = create_method("flow_matching", folders["flow_matching"], steps=steps,
+                           solver="euler", device="cpu")
+    samples = method.complete(observed_floor, unobserved, 3, seed=[0, 1])
+    assert method.stats.solver_evaluations == steps == method.nfe
+    assert method.stats.network_rows == 2 * steps  # guided: conditional + null, one forward
+    assert method.stats.forward_calls == steps
+    assert method.settings()["solver"] == "euler" and method.settings()["nfe"] == steps
+    assert method.settings_label().startswith(" [euler")
+    outside = ~unobserved[:, None].repeat(3, axis=1)
+    assert np.array_equal(samples[outside], observed_floor[:, None].repeat(3, axis=1)[outside])
+    assert not np.array_equal(samples[0, 0], samples[0, 1])
+    heun = create_method("flow_matching", folders["flow_matching"], steps=steps, device="cpu")
+    assert heun.nfe == 2 * steps and "solver" not in heun.settings()
+    assert heun.settings_label() == ("" if steps == 50 else f" [steps {steps}]")
+
+
+def test_a_solver_the_family_lacks_is_refused(folders):
+    with pytest.raises(ValueError, match="diffusion samples with ddim, not 'euler'"):
+        create_method("diffusion", folders["diffusion"], solver="euler", device="cpu")

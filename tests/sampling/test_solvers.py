@@ -13,6 +13,7 @@ from flatlands.sampling import (
     EvidenceClamp,
     ddim_sample,
     ddim_timesteps,
+    euler_solve,
     heun_solve,
 )
 
@@ -148,3 +149,45 @@ def test_a_clipped_x0_carries_its_own_noise_into_the_next_step():
     # eps' = (0.3 - sqrt(.2)) / sqrt(.8); x' = sqrt(.5) 1 + sqrt(.5) eps'
     noise = (0.3 - math.sqrt(0.2)) / math.sqrt(0.8)
     assert seen[1] == pytest.approx(math.sqrt(0.5) * (1 + noise), abs=1e-6)
+
+
+@pytest.mark.parametrize("steps", [1, 2, 4])
+def test_euler_is_exact_on_the_straight_line_to_one_example_in_steps_evaluations(steps):
+    # the OT velocity towards one example e is (e - x) / (1 - t): constant (e - z) along the
+    # straight path, so even one Euler step lands on e
+    start = torch.randn((2, 1, 4, 4), generator=torch.Generator().manual_seed(5))
+    target = torch.where(torch.rand_like(start) > 0.5, 1.0, -1.0)
+    counted = CountedFunction(lambda signal, time: (target - signal)
+                              / (1 - time.double()[:, None, None, None]).float())
+    torch.testing.assert_close(euler_solve(counted, start, steps), target)
+    assert counted.calls == steps
+
+
+def test_euler_follows_the_gaussian_flow_with_first_order_error():
+    mean, std = 0.7, 0.3
+    start = torch.randn((4, 1, 8, 8), generator=torch.Generator().manual_seed(3))
+    exact = mean + std * start
+    errors = [float((euler_solve(gaussian_velocity(mean, std), start, n) - exact).abs().max())
+              for n in (20, 40, 80)]
+    assert 1.6 < errors[0] / errors[1] < 2.5 and 1.6 < errors[1] / errors[2] < 2.5  # O(h)
+
+
+def test_euler_clamping_puts_observed_cells_on_their_path_after_every_step():
+    start = torch.randn((2, 1, 4, 4), generator=torch.Generator().manual_seed(4))
+    evidence = torch.where(torch.rand_like(start) > 0.5, 1.0, -1.0)
+    observed = torch.rand_like(start) > 0.5
+    times: list[float] = []
+
+    def velocity(signal, time):
+        now = float(time[0])
+        times.append(now)
+        path = (1 - now) * start + now * evidence
+        torch.testing.assert_close(signal[observed], path[observed])
+        return torch.ones_like(signal)
+
+    result = euler_solve(velocity, start, 4, EvidenceClamp(evidence, observed, start))
+    assert times == pytest.approx([0, .25, .5, .75])
+    assert torch.equal(result[observed], evidence[observed])
+    torch.testing.assert_close(result[~observed], start[~observed] + 1)
+    with pytest.raises(ValueError, match="Euler steps must be >= 1"):
+        euler_solve(velocity, start, 0)

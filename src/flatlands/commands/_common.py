@@ -9,7 +9,7 @@ from types import ModuleType
 from typing import Any
 
 from flatlands.errors import FlatLandsDataError
-from flatlands.inference import RUNTIMES
+from flatlands.inference import RUNTIMES, SOLVERS
 from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.observation import CONDITIONINGS
 
@@ -115,6 +115,10 @@ def add_method_arguments(parser: argparse.ArgumentParser, required: bool,
                         help="samplers: factor on the initial noise (default 1, the learned "
                         "posterior; below 1 samples nearer the mode, 0 one deterministic "
                         "sample)")
+    parser.add_argument("--solver", choices=SOLVERS, default=None,
+                        help="samplers: the ODE solver of flow_matching / fm_xattn / "
+                        "fm_residual, heun (default, 2 network evaluations per step) or euler "
+                        "(1); diffusion has ddim only")
     add_runtime_argument(parser)
 
 

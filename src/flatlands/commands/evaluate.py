@@ -69,9 +69,9 @@ def run(args: argparse.Namespace) -> int:
     if len(swept) > 1:
         parser.error("sweep one of --guidance and --steps at a time")
     if args.predictions is not None:
-        if args.steps or args.guidance or args.temperature is not None:
-            parser.error("--steps, --guidance and --temperature apply to a --method, not to "
-                         "--predictions")
+        if args.steps or args.guidance or args.temperature is not None or args.solver:
+            parser.error("--steps, --guidance, --temperature and --solver apply to a --method, "
+                         "not to --predictions")
         source = PredictionSamples(args.predictions, conditioning=args.conditioning)
     elif swept:
         parameter = swept[0]
@@ -81,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
             fixed["temperature"] = args.temperature
         if args.runtime is not None:
             fixed["runtime"] = args.runtime
+        if args.solver is not None:
+            fixed["solver"] = args.solver
         try:
             check_sampler_options(args.method, {parameter: 1, **fixed})
         except ValueError as error:
@@ -99,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
                 args.conditioning or "paper",
                 steps=args.steps[0] if args.steps else None,
                 guidance=args.guidance[0] if args.guidance else None,
-                temperature=args.temperature, runtime=args.runtime)
+                temperature=args.temperature, runtime=args.runtime, solver=args.solver)
         except ValueError as error:
             parser.error(str(error))
     summary = evaluate(args.data, source, args.out, **options)

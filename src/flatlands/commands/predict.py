@@ -34,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         source = method_source(args.method, args.checkpoint, args.samples, args.seed,
                                args.conditioning, steps=args.steps, guidance=args.guidance,
-                               temperature=args.temperature, runtime=args.runtime)
+                               temperature=args.temperature, runtime=args.runtime,
+                               solver=args.solver)
     except FlatLandsDataError:
         raise
     except ValueError as error:  # options the method does not take

@@ -121,7 +121,7 @@ class PredictionSamples:
         return np.stack(batch)
 
 
-SAMPLER_OPTIONS: tuple[str, ...] = ("steps", "guidance", "temperature")
+SAMPLER_OPTIONS: tuple[str, ...] = ("steps", "guidance", "temperature", "solver")
 
 
 def check_sampler_options(name: str, options: dict[str, Any]) -> None:
@@ -142,7 +142,8 @@ def method_source(name: str, checkpoint: str | None, samples: int, seed: int,
 
     A learned method with no ``checkpoint`` uses the default shipped model for the
     conditioning (the row is named by its id). ``options`` whose value is None are
-    dropped; sampler options (``steps``, ``guidance``, ``temperature``) given to a method
+    dropped; sampler options (``steps``, ``guidance``, ``temperature``, ``solver``) given to a
+    method
     without a sampler raise ``ValueError``; ``runtime`` is dropped for a method without a
     network.
     """

@@ -11,6 +11,10 @@
   Runtime (:data:`RUNTIMES`).
 """
 
+SOLVERS: tuple[str, ...] = ("heun", "euler", "ddim")
+"""Every sampler family's solvers (each family has some: the flow families heun and euler,
+diffusion ddim)."""
+
 RUNTIMES: tuple[str, ...] = ("torch", "onnx")
 """The network runtimes: PyTorch itself, or ONNX Runtime on the CPU (here, so the command
 line can name them without importing torch)."""

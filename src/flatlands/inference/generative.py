@@ -35,6 +35,7 @@ from flatlands.sampling import (
     classifier_free_guidance,
     ddim_sample,
     ddim_timesteps,
+    euler_solve,
     floor_probability,
     heun_solve,
     to_signal,
@@ -114,23 +115,46 @@ class SamplerFamily(ModelFamily):
         default_steps: sampler steps at the paper's setting.
         default_guidance: classifier-free guidance scale s (2.0).
         validation_steps: sampler steps of the single-sample validation prediction.
-        evaluations_per_step: solver function evaluations per step (NFE = this x steps).
+        solvers: the family's solvers by name, each with its function evaluations per step
+            (NFE = that x steps); the first is the default (the paper's).
     """
 
     config_class: ClassVar[type] = DenoiserUNetConfig
     default_steps: ClassVar[int] = 50
     default_guidance: ClassVar[float] = 2.0
     validation_steps: ClassVar[int] = 10
-    evaluations_per_step: ClassVar[int] = 1
-    """Solver function evaluations per step (DDIM 1, Heun 2)."""
+    solvers: ClassVar[dict[str, int]] = {"ddim": 1}
 
     @abstractmethod
     def solve(self, function: SignalFunction, noise: Tensor, steps: int,
-              clamp: EvidenceClamp | None) -> Tensor:
-        """Integrate the learned path from ``noise`` to a floor signal ``(B, 1, r, r)``."""
+              clamp: EvidenceClamp | None, solver: str) -> Tensor:
+        """Integrate the learned path from ``noise`` to a floor signal ``(B, 1, r, r)`` with
+        the named solver (one of :attr:`solvers`)."""
 
     def steps_or_default(self, steps: int | None) -> int:
         return self.default_steps if steps is None else int(steps)
+
+    @property
+    def default_solver(self) -> str:
+        """The paper's solver (the first of :attr:`solvers`)."""
+        return next(iter(self.solvers))
+
+    def solver_or_default(self, solver: str | None) -> str:
+        """``solver``, checked against :attr:`solvers` (None: the default).
+
+        Raises:
+            ValueError: a solver this family does not have.
+        """
+        if solver is None:
+            return self.default_solver
+        if solver not in self.solvers:
+            raise ValueError(f"{self.name} samples with {', '.join(self.solvers)}, not "
+                             f"{solver!r}")
+        return solver
+
+    def evaluations(self, steps: int, solver: str | None = None) -> int:
+        """Solver function evaluations per sample (NFE) of ``steps`` steps of ``solver``."""
+        return self.solvers[self.solver_or_default(solver)] * int(steps)
 
     @torch.no_grad()
     def sample(
@@ -143,6 +167,7 @@ class SamplerFamily(ModelFamily):
         guidance: float | None = None,
         clamp: bool = True,
         batched: bool = True,
+        solver: str | None = None,
     ) -> Tensor:
         """Draw one sample per row of ``noise``.
 
@@ -156,6 +181,7 @@ class SamplerFamily(ModelFamily):
             clamp: per-step evidence clamping.
             batched: True runs the conditional and null passes in one forward; False runs
                 them as two (the sequential reference; same result).
+            solver: one of :attr:`solvers` (default: the paper's).
 
         Returns:
             the final floor signal, float ``(B, 1, r, r)`` (sign = floor decision).
@@ -181,7 +207,7 @@ class SamplerFamily(ModelFamily):
             evidence = evidence - offset
         evidence_clamp = EvidenceClamp(evidence, unobserved < 0.5, noise) if clamp else None
         signal = self.solve(function, noise.float(), self.steps_or_default(steps),
-                            evidence_clamp)
+                            evidence_clamp, self.solver_or_default(solver))
         return signal if offset is None else offset + signal
 
     def sampling_condition(
@@ -218,12 +244,15 @@ class SamplerFamily(ModelFamily):
 
 
 class HeunSamplerFamily(SamplerFamily):
-    """Flow matching's sampler: Heun from t = 0 to 1 on the learned velocity."""
+    """Flow matching's sampler: Heun (the paper's, 2 evaluations per step) or Euler (1) from
+    t = 0 to 1 on the learned velocity."""
 
-    evaluations_per_step: ClassVar[int] = 2
+    solvers: ClassVar[dict[str, int]] = {"heun": 2, "euler": 1}
 
     def solve(self, function: SignalFunction, noise: Tensor, steps: int,
-              clamp: EvidenceClamp | None) -> Tensor:
+              clamp: EvidenceClamp | None, solver: str = "heun") -> Tensor:
+        if solver == "euler":
+            return euler_solve(function, noise, steps, clamp)
         return heun_solve(function, noise, steps, clamp)
 
 
@@ -263,6 +292,6 @@ class DiffusionFamily(SamplerFamily):
         return self.model_config.network
 
     def solve(self, function: SignalFunction, noise: Tensor, steps: int,
-              clamp: EvidenceClamp | None) -> Tensor:
+              clamp: EvidenceClamp | None, solver: str = "ddim") -> Tensor:
         timesteps = ddim_timesteps(self.model_config.timesteps, steps)
         return ddim_sample(function, noise, self.alpha_bar, timesteps, clamp)

@@ -75,16 +75,20 @@ class SamplerMethod(LearnedMethod):
             tau < 1 draws samples nearer the mode, tau = 0 one deterministic sample).
         sequential: one sample and one pass per forward (slow reference).
         runtime: ``"torch"`` or ``"onnx"`` (see :class:`LearnedMethod`).
+        solver: the ODE solver of the flow families, ``heun`` (the paper's) or ``euler``
+            (one evaluation per step); diffusion has ``ddim`` only.
     """
 
     stochastic: ClassVar[bool] = True
-    sampler_options: ClassVar[tuple[str, ...]] = ("steps", "guidance", "temperature")
+    sampler_options: ClassVar[tuple[str, ...]] = ("steps", "guidance", "temperature",
+                                                  "solver")
 
     def __init__(
         self, model: LoadedModel, batch_size: int = 16,
         device: str | torch.device | None = None, steps: int | None = None,
         guidance: float | None = None, sequential: bool = False,
         temperature: float | None = None, runtime: str = "torch",
+        solver: str | None = None,
     ) -> None:
         super().__init__(model, batch_size=batch_size, device=device, runtime=runtime)
         family = model.family
@@ -100,27 +104,33 @@ class SamplerMethod(LearnedMethod):
         self.temperature = 1.0 if temperature is None else float(temperature)
         if not 0 <= self.temperature < float("inf"):
             raise ValueError(f"temperature must be a finite value >= 0, got {self.temperature}")
+        self.solver = family.solver_or_default(solver)
         self.sequential = sequential
         self.stats = SamplingStats()
 
     def settings(self) -> dict[str, Any]:
         """The sampler settings that determine the samples, and the NFE they cost (the
-        temperature only when it is not 1)."""
+        temperature only when it is not 1, the solver only when it is not the paper's, so
+        earlier run files still match)."""
         settings: dict[str, Any] = {"steps": self.steps, "guidance": self.guidance,
                                     "nfe": self.nfe}
         if self.temperature != 1.0:
             settings["temperature"] = self.temperature
+        if self.solver != self.family.default_solver:
+            settings["solver"] = self.solver
         return {**settings, **super().settings()}
 
     @property
     def nfe(self) -> int:
-        """Solver function evaluations per sample (DDIM: steps; Heun: 2 x steps); each is
-        one batched forward (two network passes per sample with guidance)."""
-        return self.family.evaluations_per_step * self.steps
+        """Solver function evaluations per sample (DDIM and Euler: steps; Heun: 2 x steps);
+        each is one batched forward (two network passes per sample with guidance)."""
+        return self.family.evaluations(self.steps, self.solver)
 
     def settings_label(self) -> str:
-        """``" [steps 10, s 1.0]"`` for the settings that differ from the paper's."""
+        """``" [euler, steps 10, s 1.0]"`` for the settings that differ from the paper's."""
         changed = []
+        if self.solver != self.family.default_solver:
+            changed.append(self.solver)
         if self.steps != self.family.default_steps:
             changed.append(f"steps {self.steps}")
         if self.guidance != self.family.default_guidance:
@@ -138,11 +148,11 @@ class SamplerMethod(LearnedMethod):
         generator = CountedFunction(self.network)
         if not self.sequential:
             rows = [self.family.sample(generator, observed_floor, unobserved, noise,
-                                          self.steps, self.guidance)]
+                                       self.steps, self.guidance, solver=self.solver)]
         else:
             rows = [self.family.sample(generator, observed_floor[i:i + 1],
-                                          unobserved[i:i + 1], noise[i:i + 1], self.steps,
-                                          self.guidance, batched=False)
+                                       unobserved[i:i + 1], noise[i:i + 1], self.steps,
+                                       self.guidance, batched=False, solver=self.solver)
                     for i in range(noise.shape[0])]
         per_sample_rows = generator.rows // max(noise.shape[0], 1)
         self.stats.network_rows = per_sample_rows

@@ -7,12 +7,14 @@
 - :mod:`~flatlands.sampling.clamping`: per-step evidence clamping along the sample's noise;
 - :mod:`~flatlands.sampling.ddim`: the deterministic DDIM sampler (eta = 0);
 - :mod:`~flatlands.sampling.heun`: Heun's second-order ODE solver from t = 0 to 1;
+- :mod:`~flatlands.sampling.euler`: Euler's first-order solver (one evaluation per step);
 - :mod:`~flatlands.sampling.counting`: network-function-evaluation (NFE) counting.
 """
 
 from flatlands.sampling.clamping import EvidenceClamp
 from flatlands.sampling.counting import CountedFunction
 from flatlands.sampling.ddim import ddim_sample
+from flatlands.sampling.euler import euler_solve
 from flatlands.sampling.guidance import classifier_free_guidance, null_condition
 from flatlands.sampling.heun import heun_solve
 from flatlands.sampling.schedules import CosineSchedule, ddim_timesteps
@@ -20,6 +22,7 @@ from flatlands.sampling.signal import floor_probability, to_signal
 
 __all__ = [
     "CosineSchedule", "CountedFunction", "EvidenceClamp", "classifier_free_guidance",
-    "ddim_sample", "ddim_timesteps", "floor_probability", "heun_solve", "null_condition",
+    "ddim_sample", "ddim_timesteps", "euler_solve", "floor_probability", "heun_solve",
+    "null_condition",
     "to_signal",
 ]

@@ -50,6 +50,7 @@ class CompleteTask:
         seed: run seed.
         steps, guidance, temperature: sampler settings (None: the method's defaults).
         runtime: a learned method's network runtime, ``torch`` or ``onnx`` (None: torch).
+        solver: a sampler's ODE solver (None: the method's default).
         depth: metric depth file (a folder in batch mode); None: Depth Pro estimates it.
         depth_scale: stored depth units per metre (16-bit PNG depth).
         intrinsics: pinhole ``(fx, fy, cx, cy)`` in pixels.
@@ -73,6 +74,7 @@ class CompleteTask:
     guidance: float | None = None
     temperature: float | None = None
     runtime: str | None = None
+    solver: str | None = None
     depth: str | None = None
     depth_scale: float | None = None
     intrinsics: tuple[float, float, float, float] | None = None
@@ -191,7 +193,8 @@ def _build_method(task: CompleteTask) -> Any:
 
     options = {key: value for key, value in (("steps", task.steps),
                                              ("guidance", task.guidance),
-                                             ("temperature", task.temperature))
+                                             ("temperature", task.temperature),
+                                             ("solver", task.solver))
                if value is not None}
     cls = method_classes().get(task.method)
     if cls is not None and cls.needs_checkpoint and task.device is not None:
