@@ -20,6 +20,7 @@ import pytest
 from flatlands.frontend import pipeline
 from flatlands.frontend.bev import BEVConfig
 from flatlands.frontend.depth_io import load_depth
+from flatlands.frontend.geometry import Plane
 from flatlands.frontend.intrinsics import Intrinsics
 from flatlands.frontend.pipeline import STAGES, FrontEndConfig, observe_frame
 from flatlands.frontend.validity import FrameChecks, FrontEndError
@@ -123,6 +124,21 @@ def test_observe_frame_recovers_the_floor_and_the_box(analytic_floor):
     json.dumps(summary)
     assert summary["intrinsics"] == K.to_dict()
     assert summary["observed_floor_cells"] == frame.observed_floor_cells
+
+
+def test_a_given_floor_plane_replaces_the_fit(analytic_floor):
+    fitted = observe_frame(RGB, DEPTH, K, floor="geometric")
+    true_plane = Plane(TRUE_UP, HEIGHT_M)  # the floor exactly, in camera coordinates
+    given = observe_frame(RGB, DEPTH, K, floor="geometric", plane=true_plane)
+    assert given.camera_height_m == pytest.approx(HEIGHT_M)
+    assert given.pitch_deg == pytest.approx(PITCH_DEG, abs=1e-9)
+    assert given.inlier_ratio > 0.99
+    # the fit is within 2 cm and 1 degree of the truth: the maps agree but for edge cells
+    changed = (given.observed_floor ^ fitted.observed_floor).sum()
+    assert changed < 0.02 * fitted.observed_floor.sum()
+    # a plane 1 m off misses every floor point
+    with pytest.raises(FrontEndError, match="no floor point lies on the given floor plane"):
+        observe_frame(RGB, DEPTH, K, floor="geometric", plane=Plane(TRUE_UP, HEIGHT_M + 1))
 
 
 def test_models_path_matches_given_depth():

@@ -32,6 +32,7 @@ from flatlands.frontend.bev import BEVConfig, rasterise
 from flatlands.frontend.geometry import (
     IMAGE_UP,
     OUTLIER_RULES,
+    Plane,
     align_to_floor,
     backproject,
     fit_plane_ransac,
@@ -225,6 +226,7 @@ def observe_frame(
     depth_model: Any = None,
     segmenter: Any = None,
     config: FrontEndConfig | None = None,
+    plane: Plane | None = None,
 ) -> FrameObservation:
     """Turn one camera frame into the evidence maps F_obs, U (and O, V).
 
@@ -239,6 +241,9 @@ def observe_frame(
         depth_model: a :class:`~flatlands.frontend.depth_model.DepthProEstimator`.
         segmenter: a :class:`~flatlands.frontend.segmentation.SegFormerFloorSegmenter`.
         config: default :class:`FrontEndConfig`.
+        plane: a known floor plane in camera coordinates (normal up, offset the camera's
+            height): no RANSAC fit, the floor points within the RANSAC threshold of it are
+            its inliers (a fused sequence levels every frame to the first frame's floor).
 
     Returns:
         :class:`FrameObservation`.
@@ -312,10 +317,15 @@ def observe_frame(
         floor_points, config.outlier_neighbours, config.outlier_std_ratio,
         config.outlier_rule)]
     lap("outliers")
-    plane, inliers = fit_plane_ransac(
-        floor_points, trials=config.ransac_trials, threshold_m=config.ransac_threshold_m,
-        rng=config.seed, normal_prior=IMAGE_UP, max_angle_deg=config.max_normal_angle_deg,
-    )
+    if plane is None:
+        plane, inliers = fit_plane_ransac(
+            floor_points, trials=config.ransac_trials, threshold_m=config.ransac_threshold_m,
+            rng=config.seed, normal_prior=IMAGE_UP, max_angle_deg=config.max_normal_angle_deg,
+        )
+    else:
+        inliers = np.abs(plane.signed_distance(floor_points)) <= config.ransac_threshold_m
+        if not inliers.any():
+            raise FrontEndError("no floor point lies on the given floor plane")
     inlier_ratio = float(inliers.mean())
     check_frame(floor_pixels, total_pixels, inlier_ratio, config.checks)
     frame = align_to_floor(plane)
