@@ -12,7 +12,7 @@ from flatlands.errors import FlatLandsDataError
 
 SUBCOMMANDS: tuple[str, ...] = (
     "methods", "models", "validate", "pack", "build", "predict", "evaluate", "train",
-    "complete", "demo", "e2e", "multisolution", "report", "benchmark",
+    "complete", "fuse", "demo", "e2e", "multisolution", "report", "benchmark",
 )
 """Modules of ``flatlands.commands``; each defines ``register(subparsers)``."""
 

@@ -98,6 +98,8 @@ class FusedGrid:
         observations: uint16 ``(H, W)`` how many frames observed each cell (floor or not).
         completed: float32 ``(H, W)`` the latest completion's P(floor) on cells never
             observed, NaN where none.
+        completed_variance: float32 ``(H, W)`` that completion's variance over its samples,
+            NaN where none.
         origin: ``(R0, C0)``, the cell whose centre is the floor frame's origin.
     """
 
@@ -105,6 +107,7 @@ class FusedGrid:
         self.log_odds = np.zeros((GRID_SIZE, GRID_SIZE), dtype=np.float32)
         self.observations = np.zeros((GRID_SIZE, GRID_SIZE), dtype=np.uint16)
         self.completed = np.full((GRID_SIZE, GRID_SIZE), np.nan, dtype=np.float32)
+        self.completed_variance = self.completed.copy()
         self.origin = (float(CAMERA_CELL[0]), float(CAMERA_CELL[1]))
 
     @property
@@ -143,6 +146,7 @@ class FusedGrid:
         self.log_odds = np.pad(self.log_odds, pad)
         self.observations = np.pad(self.observations, pad)
         self.completed = np.pad(self.completed, pad, constant_values=np.nan)
+        self.completed_variance = np.pad(self.completed_variance, pad, constant_values=np.nan)
         self.origin = (self.origin[0] + top, self.origin[1] + left)
 
     def _to_fused(self, ego: np.ndarray, pose: Pose2D, fill: float
@@ -194,17 +198,26 @@ class FusedGrid:
         observed = observations > 0
         return observed & (log_odds > 0), ~observed
 
-    def write_completion(self, probability: np.ndarray, pose: Pose2D) -> int:
+    def write_completion(self, probability: np.ndarray, pose: Pose2D,
+                         variance: np.ndarray | None = None) -> int:
         """Write an egocentric floor probability (float ``(256, 256)`` in [0, 1]) completed
-        at ``pose`` onto the fused cells never observed; returns how many were written."""
-        probability = np.asarray(probability, dtype=np.float32)
-        if probability.shape != (GRID_SIZE, GRID_SIZE):
-            raise ValueError(f"probability must be {GRID_SIZE} x {GRID_SIZE}, got "
-                             f"{probability.shape}")
-        region, values = self._to_fused(probability, pose, np.nan)
-        target = ~np.isnan(values) & (self.observations[region] == 0)
-        self.completed[region] = np.where(target, values, self.completed[region])
-        return int(target.sum())
+        at ``pose``, and optionally its variance over the samples, onto the fused cells
+        never observed; returns how many were written."""
+        layers = {"completed": probability}
+        if variance is not None:
+            layers["completed_variance"] = variance
+        written = 0
+        for name, ego in layers.items():
+            ego = np.asarray(ego, dtype=np.float32)
+            if ego.shape != (GRID_SIZE, GRID_SIZE):
+                raise ValueError(f"probability and variance must be {GRID_SIZE} x "
+                                 f"{GRID_SIZE}, got {ego.shape}")
+            region, values = self._to_fused(ego, pose, np.nan)  # may grow the grid
+            target = ~np.isnan(values) & (self.observations[region] == 0)
+            layer = getattr(self, name)
+            layer[region] = np.where(target, values, layer[region])
+            written = max(written, int(target.sum()))
+        return written
 
     def floor_probability(self) -> np.ndarray:
         """float32 ``(H, W)``: P(floor) of observed cells (the sigmoid of the log-odds),

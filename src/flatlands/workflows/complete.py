@@ -217,7 +217,7 @@ def _device(task: CompleteTask) -> str:
     return "cuda" if torch.cuda.is_available() else "cpu"
 
 
-def _build_context(task: CompleteTask) -> tuple[Context, float]:
+def build_context(task: CompleteTask) -> tuple[Context, float]:
     from flatlands.frontend.bev import BEVConfig
 
     floor = task.floor or ("geometric" if task.depth is not None else "segformer")
@@ -242,7 +242,7 @@ def _build_context(task: CompleteTask) -> tuple[Context, float]:
 
 
 # ------------------------------------------------------------------ one frame
-def _load_frame(context: Context, image: Path, depth_path: Path | None):
+def load_frame(context: Context, image: Path, depth_path: Path | None):
     from flatlands.frontend.depth_io import load_depth, load_rgb
 
     rgb = load_rgb(image)
@@ -288,7 +288,7 @@ def _process(context: Context, image: Path, depth_path: Path | None, out: Path,
     from flatlands.frontend.pipeline import observe_frame
 
     start = time.perf_counter()
-    rgb, depth, intrinsics = _load_frame(context, image, depth_path)
+    rgb, depth, intrinsics = load_frame(context, image, depth_path)
     loading = time.perf_counter() - start
     try:
         frame = observe_frame(rgb, depth, intrinsics, floor=context.floor,
@@ -324,7 +324,7 @@ def _run_single(task: CompleteTask, image: Path) -> int:
     if out.exists() and not task.overwrite:
         raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
                                       "replace it)")
-    context, model_loading = _build_context(task)
+    context, model_loading = build_context(task)
     try:
         summary = _process(context, image, depth_path, out, task.seed)
     except FrontEndError as error:
@@ -372,7 +372,7 @@ def _run_batch(task: CompleteTask, folder: Path) -> int:
                                       "write into it)")
     if out.exists() and not out.is_dir():
         raise FlatLandsDataError(out, "output path exists and is not a folder")
-    context, model_loading = _build_context(task)
+    context, model_loading = build_context(task)
     out.mkdir(parents=True, exist_ok=True)
     records: list[dict[str, Any]] = []
     report = {"images": str(folder), "depth": task.depth, "method": task.method,

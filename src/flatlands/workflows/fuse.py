@@ -1,0 +1,406 @@
+"""A moving camera's RGB-D frames fused into one floor map and completed: the library side of
+``flatlands fuse``.
+
+Inputs: a folder of RGB images (sorted by name), their depth (``--depth DIR``: the same
+stem, as ``flatlands complete`` matches them, or for a TUM RGB-D folder whose names are
+timestamps the nearest depth within 20 ms) and a trajectory
+(:mod:`flatlands.fusion.trajectory`): TUM poses are associated to frames by nearest
+timestamp (the image stems), ``.log`` poses to frames in order.
+
+Per frame: the first accepted frame fits the floor (RANSAC) and its floor frame becomes the
+map's; every later frame is levelled to that floor from its pose
+(:func:`flatlands.fusion.pose.frame_on_floor`) and its evidence goes into the
+:class:`~flatlands.fusion.grid.FusedGrid`. Every ``--every`` accepted frames and after the
+last one, the 256 x 256 window at the camera is completed by the method (U = the cells
+never observed: the open conditioning) and its floor probability (the mean of the K
+completions) and variance are written back on the cells never observed. A frame with no
+pose, no depth or a rejected floor is skipped with the reason counted; bad options stop the
+run (exit 2).
+
+Outputs in ``OUT``: ``map.pgm`` + ``map.yaml`` (ROS ``map_server``, trinary: observed and
+completed floor free, observed and completed non-floor occupied, never observed or
+completed unknown), ``floor_probability.png`` and ``variance.png`` (RGBA, transparent where
+unknown), ``trajectory.png`` (the map with the path), ``frames.jsonl`` (one record per
+frame) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flatlands.errors import FlatLandsDataError
+from flatlands.files import atomic_write_json, atomic_write_text
+from flatlands.grid import CELL_SIZE_M
+
+FREE_LEVEL, OCCUPIED_LEVEL, UNKNOWN_LEVEL = 254, 0, 205
+"""``map_server`` trinary levels (``negate 0``)."""
+
+DEFAULT_EVERY = 5
+"""Complete the map every this many accepted frames (and after the last)."""
+
+
+@dataclass(frozen=True)
+class FuseTask:
+    """What ``flatlands fuse`` was asked to do (its options, by the same names).
+
+    Attributes:
+        frames: folder of RGB images.
+        trajectory: TUM RGB-D or ``.log`` trajectory file.
+        out: output folder.
+        depth: folder of depth images.
+        every: complete every N accepted frames (and after the last).
+        the rest: as :class:`~flatlands.workflows.complete.CompleteTask`.
+    """
+
+    frames: str
+    trajectory: str
+    out: str
+    depth: str | None = None
+    depth_scale: float | None = None
+    intrinsics: tuple[float, float, float, float] | None = None
+    method: str | None = None
+    checkpoint: str | None = None
+    samples: int | None = None
+    seed: int = 0
+    steps: int | None = None
+    guidance: float | None = None
+    temperature: float | None = None
+    solver: str | None = None
+    every: int = DEFAULT_EVERY
+    floor: str | None = None
+    depth_model: str | None = None
+    seg_model: str | None = None
+    outlier_std_ratio: float | None = None
+    outlier_rule: str | None = None
+    device: str | None = None
+    runtime: str | None = None
+    overwrite: bool = False
+    quiet: bool = False
+
+
+@dataclass
+class Frame:
+    """One input frame and the pose associated with it (None: no pose)."""
+
+    image: Path
+    depth: Path | None
+    pose: np.ndarray | None
+    timestamp: float | None
+
+
+def _stamp(path: Path) -> float | None:
+    try:
+        return float(path.stem)
+    except ValueError:
+        return None
+
+
+def list_frames(task: FuseTask) -> list[Frame]:
+    """The frames with their depth files and poses (module doc).
+
+    Raises:
+        FlatLandsDataError: a missing folder or trajectory, a malformed trajectory, no
+            image, or a ``.log`` trajectory with fewer poses than frames.
+    """
+    from flatlands.fusion.trajectory import associate, read_trajectory
+    from flatlands.workflows.complete import list_images, match_depth
+
+    folder = Path(task.frames)
+    if not folder.is_dir():
+        raise FlatLandsDataError(folder, "FRAMES must be a folder of images")
+    images = list_images(folder)
+    if not images:
+        raise FlatLandsDataError(folder, "no .jpg, .jpeg or .png image in the folder")
+    poses = read_trajectory(task.trajectory)
+    stamps = [_stamp(image) for image in images]
+    timed = all(stamp is not None for stamp in stamps)
+    depth_dir = Path(task.depth) if task.depth is not None else None
+    if depth_dir is not None and not depth_dir.is_dir():
+        raise FlatLandsDataError(depth_dir, "--depth must be a folder of depth images")
+    depths: list[Path | None] = [None] * len(images)
+    if depth_dir is not None:
+        depths = [match_depth(image, depth_dir) for image in images]
+        if timed and not any(depths):  # TUM: depth files carry their own timestamps
+            candidates = sorted(path for path in depth_dir.iterdir()
+                                if path.suffix.lower() in (".png", ".npy")
+                                and _stamp(path) is not None)
+            matched = associate(stamps, [_TimedPose(_stamp(path)) for path in candidates])
+            depths = [None if index is None else candidates[index] for index in matched]
+    if poses[0].timestamp is not None:
+        if not timed:
+            raise FlatLandsDataError(task.trajectory, "a TUM trajectory needs images named by "
+                                     "their timestamps (e.g. 1305031102.175304.png)")
+        matched = associate(stamps, poses)
+        transforms = [None if index is None else poses[index].camera_to_world
+                      for index in matched]
+    else:
+        if len(poses) < len(images):
+            raise FlatLandsDataError(task.trajectory, f"{len(poses)} poses for "
+                                     f"{len(images)} frames (a .log gives one per frame)")
+        transforms = [pose.camera_to_world for pose in poses[:len(images)]]
+    return [Frame(image, depth, transform, stamp) for image, depth, transform, stamp
+            in zip(images, depths, transforms, stamps, strict=True)]
+
+
+@dataclass(frozen=True)
+class _TimedPose:
+    timestamp: float | None
+
+
+def default_method() -> tuple[str, str] | None:
+    """``(method, model folder)`` of the first shipped open-conditioning sampler, else the
+    model for frames (:func:`flatlands.zoo.frame_default`), else None."""
+    from flatlands import zoo
+    from flatlands.methods import method_classes
+
+    classes = method_classes()
+    for model in zoo.shipped_models():
+        if (model.conditioning == "open" and model.default and model.method in classes
+                and classes[model.method].stochastic):
+            return model.method, str(model.folder)
+    model = zoo.frame_default()
+    return None if model is None else (model.method, str(model.folder))
+
+
+def _complete_task(task: FuseTask) -> Any:
+    from flatlands.workflows.complete import CompleteTask, resolve_method
+
+    method, checkpoint = task.method, task.checkpoint
+    if method is None:
+        if checkpoint is not None:
+            raise FlatLandsDataError("--checkpoint", "needs --method (which method it is)")
+        chosen = default_method()
+        if chosen is None:
+            raise FlatLandsDataError("--method", "no shipped model: give --method")
+        method, checkpoint = chosen
+    complete_task = CompleteTask(
+        image=task.frames, out=task.out, method=method, checkpoint=checkpoint,
+        samples=task.samples, seed=task.seed, steps=task.steps, guidance=task.guidance,
+        temperature=task.temperature, solver=task.solver, runtime=task.runtime, depth=task.depth,
+        depth_scale=task.depth_scale, intrinsics=task.intrinsics, floor=task.floor,
+        depth_model=task.depth_model, seg_model=task.seg_model,
+        outlier_std_ratio=task.outlier_std_ratio, outlier_rule=task.outlier_rule,
+        device=task.device, overwrite=task.overwrite, quiet=task.quiet)
+    return resolve_method(complete_task)
+
+
+class Fusion:
+    """The running fusion of one sequence: the grid (with its completion layers) and the
+    camera path."""
+
+    def __init__(self, context: Any) -> None:
+        from flatlands.fusion.grid import FusedGrid
+
+        self.context = context
+        self.grid = FusedGrid()
+        self.world_to_floor: np.ndarray | None = None
+        self.path: list[Any] = []
+        self.completions = 0
+
+    def add(self, frame: Frame) -> dict[str, Any]:
+        """Observe one frame and fuse it; returns its record facts. Raises
+        :class:`~flatlands.frontend.validity.FrontEndError` (skipped frames)."""
+        from flatlands.frontend.geometry import Plane, align_to_floor
+        from flatlands.frontend.pipeline import observe_frame
+        from flatlands.frontend.validity import FrontEndError
+        from flatlands.fusion.pose import frame_on_floor, world_to_floor
+        from flatlands.workflows.complete import load_frame
+
+        rgb, depth, intrinsics = load_frame(self.context, frame.image, frame.depth)
+        options = dict(floor=self.context.floor, depth_model=self.context.depth_model,
+                       segmenter=self.context.segmenter, config=self.context.config)
+        if self.world_to_floor is None:  # the first frame's floor is the map's
+            observed = observe_frame(rgb, depth, intrinsics, **options)
+            floor_frame = align_to_floor(Plane(observed.plane_normal_camera,
+                                               observed.camera_height_m))
+            transform = world_to_floor(frame.pose, floor_frame)
+            pose, _ = frame_on_floor(frame.pose, transform)
+        else:
+            transform = self.world_to_floor
+            pose, plane = frame_on_floor(frame.pose, transform)
+            if not plane.offset > 0:
+                raise FrontEndError("bad pose: the camera is not above the map's floor")
+            observed = observe_frame(rgb, depth, intrinsics, plane=plane, **options)
+        self.world_to_floor = transform
+        cells = self.grid.insert(observed.observed_floor, observed.footprint, pose)
+        self.path.append(pose)
+        return {"x_m": pose.x_m, "y_m": pose.y_m, "yaw_deg": math.degrees(pose.yaw_rad),
+                "camera_height_m": observed.camera_height_m, "observed_cells": cells,
+                "observed_floor_cells": observed.observed_floor_cells,
+                "timings": observed.timings}
+
+    def complete(self, seed: int) -> dict[str, Any]:
+        """Complete the window at the latest pose and write it back: P(floor) is the mean of
+        the K completions, the variance theirs."""
+        pose = self.path[-1]
+        observed_floor, unobserved = self.grid.window(pose)
+        start = time.perf_counter()
+        samples = self.context.method.complete(observed_floor[None], unobserved[None],
+                                               self.context.task.samples, seed=[seed])[0]
+        seconds = time.perf_counter() - start
+        probability = samples.mean(axis=0, dtype=np.float64)
+        written = self.grid.write_completion(probability, pose,
+                                             probability * (1 - probability))
+        self.completions += 1
+        return {"completed_cells": written, "completion_s": seconds}
+
+
+def trinary_map(probability: np.ndarray) -> np.ndarray:
+    """uint8 ``map_server`` levels of a fused floor probability (NaN = unknown): free where
+    P >= 0.5, occupied below, unknown where NaN."""
+    levels = np.full(probability.shape, UNKNOWN_LEVEL, dtype=np.uint8)
+    known = ~np.isnan(probability)
+    levels[known & (probability >= 0.5)] = FREE_LEVEL
+    levels[known & (probability < 0.5)] = OCCUPIED_LEVEL
+    return levels
+
+
+def map_yaml(image_name: str, origin: tuple[float, float], height: int) -> str:
+    """``map_server`` YAML of the fused map: image column along the map's x (the first
+    frame's right), row 0 at its largest y (the first frame's forward); the origin is the
+    image's lower-left corner in the floor frame of the first frame."""
+    origin_x = -(origin[1] + 0.5) * CELL_SIZE_M
+    origin_y = (origin[0] - height + 0.5) * CELL_SIZE_M
+    return (f"image: {image_name}\nresolution: {CELL_SIZE_M!r}\n"
+            f"origin: [{origin_x!r}, {origin_y!r}, 0.0]\nnegate: 0\n"
+            "occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n")
+
+
+def _rgba(values: np.ndarray, full_scale: float) -> Any:
+    from PIL import Image
+
+    known = ~np.isnan(values)
+    grey = np.clip(np.nan_to_num(values) / full_scale * 255, 0, 255).round().astype(np.uint8)
+    alpha = np.where(known, 255, 0).astype(np.uint8)
+    return Image.fromarray(np.stack([grey, grey, grey, alpha], axis=-1), mode="RGBA")
+
+
+def _trajectory_png(levels: np.ndarray, fusion: Fusion) -> Any:
+    from PIL import Image, ImageDraw
+
+    colours = {FREE_LEVEL: (255, 255, 255), OCCUPIED_LEVEL: (40, 40, 40),
+               UNKNOWN_LEVEL: (160, 160, 160)}
+    image = np.zeros((*levels.shape, 3), dtype=np.uint8)
+    for level, colour in colours.items():
+        image[levels == level] = colour
+    completed = fusion.grid.observations == 0
+    image[completed & (levels == FREE_LEVEL)] = (190, 230, 190)  # completed floor
+    picture = Image.fromarray(image)
+    draw = ImageDraw.Draw(picture)
+    points = [fusion.grid.cell_of(pose.x_m, pose.y_m)[::-1] for pose in fusion.path]
+    if len(points) > 1:
+        draw.line(points, fill=(220, 30, 30), width=2)
+    for col, row in points:
+        draw.ellipse((col - 2, row - 2, col + 2, row + 2), fill=(220, 30, 30))
+    return picture
+
+
+def write_fused(out: Path, fusion: Fusion) -> dict[str, Any]:
+    """Write the map files of ``fusion`` into ``out``; returns their cell counts."""
+    from PIL import Image
+
+    probability = fusion.grid.floor_probability()
+    levels = trinary_map(probability)
+    Image.fromarray(levels).save(out / "map.pgm", format="PPM")
+    atomic_write_text(out / "map.yaml", map_yaml("map.pgm", fusion.grid.origin,
+                                                 levels.shape[0]))
+    _rgba(probability, 1.0).save(out / "floor_probability.png")
+    _rgba(fusion.grid.completed_variance, 0.25).save(out / "variance.png")
+    _trajectory_png(levels, fusion).save(out / "trajectory.png")
+    observed = fusion.grid.observed()
+    return {"map_cells": [int(levels.shape[0]), int(levels.shape[1])],
+            "observed_cells": int(observed.sum()),
+            "observed_floor_cells": int(fusion.grid.observed_floor().sum()),
+            "completed_cells": int((~observed & ~np.isnan(probability)).sum()),
+            "free_cells": int((levels == FREE_LEVEL).sum()),
+            "occupied_cells": int((levels == OCCUPIED_LEVEL).sum()),
+            "unknown_cells": int((levels == UNKNOWN_LEVEL).sum())}
+
+
+def fuse(task: FuseTask) -> int:
+    """Run ``flatlands fuse`` (module doc); the exit status (0, or 2 when no frame was
+    fused)."""
+    from tqdm import tqdm
+
+    from flatlands.frontend.validity import FrontEndError
+    from flatlands.methods import observation_seed
+    from flatlands.workflows.complete import build_context
+
+    if task.every < 1:
+        raise FlatLandsDataError("--every", f"must be >= 1, got {task.every}")
+    out = Path(task.out)
+    if out.exists() and not task.overwrite:
+        raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
+                                 "replace it)")
+    frames = list_frames(task)
+    complete_task = _complete_task(task)
+    context, model_loading = build_context(complete_task)
+    out.mkdir(parents=True, exist_ok=True)
+    fusion = Fusion(context)
+    records: list[dict[str, Any]] = []
+    skipped: dict[str, int] = {}
+    started = time.perf_counter()
+    accepted = 0
+    lines = []
+    for position, frame in enumerate(tqdm(frames, desc="fuse", unit="frame",
+                                          disable=task.quiet)):
+        record: dict[str, Any] = {"frame": position, "image": str(frame.image),
+                                  "depth": None if frame.depth is None else str(frame.depth),
+                                  "timestamp": frame.timestamp, "status": "fused"}
+        reason = None
+        if frame.pose is None:
+            reason = "no pose within 20 ms" if frame.timestamp is not None else "no pose"
+        elif task.depth is not None and frame.depth is None:
+            reason = "missing depth"
+        if reason is None:
+            try:
+                record.update(fusion.add(frame))
+                accepted += 1
+                if accepted % task.every == 0:
+                    record.update(fusion.complete(observation_seed(task.seed, frame.image.stem)))
+            except FrontEndError as error:
+                reason = (error.reason if error.reason.startswith("bad pose")
+                          else f"rejected floor fit: {error.reason}")
+        if reason is not None:
+            key = reason.split(":")[0]  # no pose, missing depth, bad pose, rejected floor fit
+            skipped[key] = skipped.get(key, 0) + 1
+            record.update(status="skipped", reason=reason)
+        records.append(record)
+        lines.append(json.dumps(record))
+    if accepted == 0:
+        atomic_write_text(out / "frames.jsonl", "\n".join(lines) + "\n")
+        raise FlatLandsDataError(task.frames, f"no frame could be fused ({skipped})")
+    if accepted % task.every != 0:  # the last accepted frame is always completed
+        last = next(record for record in reversed(records) if record["status"] == "fused")
+        last.update(fusion.complete(observation_seed(task.seed, Path(last["image"]).stem)))
+        lines = [json.dumps(record) for record in records]
+    seconds = time.perf_counter() - started
+    atomic_write_text(out / "frames.jsonl", "\n".join(lines) + "\n")
+    counts = write_fused(out, fusion)
+    summary = {"frames": str(task.frames), "depth": task.depth,
+               "trajectory": str(task.trajectory), "method": complete_task.method,
+               "checkpoint": complete_task.checkpoint, "samples": complete_task.samples,
+               "seed": task.seed, "every": task.every,
+               "method_settings": context.method.settings(), "floor": context.floor,
+               "front_end_config": context.config.to_dict(), "frames_total": len(frames),
+               "frames_fused": accepted, "skipped": skipped,
+               "completions": fusion.completions, "model_loading_s": model_loading,
+               "seconds": seconds, "frames_per_second": len(frames) / seconds,
+               "map_rule": "observed cells: P(floor) = sigmoid of the fused log-odds; cells "
+               "never observed: the latest completion's mean of the K samples; free where "
+               "P >= 0.5, occupied below, unknown where neither", **counts}
+    atomic_write_json(out / "summary.json", summary)
+    print(f"fused {accepted} of {len(frames)} frames ({len(frames) / seconds:.1f} frames/s, "
+          f"{fusion.completions} completions by {complete_task.method}); map "
+          f"{counts['map_cells'][0]} x {counts['map_cells'][1]} cells in {out}")
+    return 0
+
+
+__all__ = ["FuseTask", "default_method", "fuse", "list_frames", "trinary_map"]

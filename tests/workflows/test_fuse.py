@@ -1,0 +1,133 @@
+"""``flatlands fuse`` on frames rendered here with known poses: a floor with a box seen by
+two cameras, fused into one ROS map whose cells land where the world puts them."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+
+from flatlands.cli import main
+
+WIDTH, HEIGHT, FOCAL = 160, 120, 80.0
+HEIGHT_M, PITCH_DEG = 1.25, 20.0
+BOX_LO, BOX_HI = np.array([0.6, 2.6, 0.0]), np.array([1.2, 3.2, 0.7])  # world, metres
+
+
+def camera_to_world(x: float, y: float, yaw: float, height: float = HEIGHT_M) -> np.ndarray:
+    """A camera at floor point (x, y), ``height`` up, heading ``yaw`` (counter-clockwise
+    from +y), pitched down by PITCH_DEG; columns of the rotation = camera x, y, z."""
+    pitch = math.radians(PITCH_DEG)
+    forward = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+    right = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    axes = np.stack([right, -math.sin(pitch) * forward - math.cos(pitch) * up,
+                     math.cos(pitch) * forward - math.sin(pitch) * up], axis=1)
+    transform = np.eye(4)
+    transform[:3, :3], transform[:3, 3] = axes, (x, y, height)
+    return transform
+
+
+def render(pose: np.ndarray) -> np.ndarray:
+    """z-depth (m) of the floor z = 0 and the box, 0 where nothing is hit within 8 m."""
+    rows, cols = np.mgrid[0:HEIGHT, 0:WIDTH]
+    rays = np.stack([(cols - WIDTH / 2) / FOCAL, (rows - HEIGHT / 2) / FOCAL,
+                     np.ones(rows.shape)], axis=-1).reshape(-1, 3)
+    dirs = rays @ pose[:3, :3].T
+    origin = pose[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_floor = np.where(dirs[:, 2] < 0, -origin[2] / dirs[:, 2], np.inf)
+        t1, t2 = (BOX_LO - origin) / dirs, (BOX_HI - origin) / dirs
+    near, far = np.nanmax(np.minimum(t1, t2), axis=1), np.nanmin(np.maximum(t1, t2), axis=1)
+    t = np.minimum(t_floor, np.where((near <= far) & (near > 0), near, np.inf))
+    return np.where(t <= 8.0, t, 0.0).reshape(rows.shape)
+
+
+def write_log(path, poses) -> None:
+    lines = []
+    for index, pose in enumerate(poses):
+        lines.append(f"{index} {index} {index + 1}")
+        lines += [" ".join(f"{value:.12f}" for value in row) for row in pose]
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture
+def sequence(tmp_path):
+    rgb_dir, depth_dir = tmp_path / "rgb", tmp_path / "depth"
+    rgb_dir.mkdir()
+    depth_dir.mkdir()
+    poses = [camera_to_world(0.0, 0.0, 0.0),
+             camera_to_world(-1.0, 1.5, math.radians(-30)),  # stepped left and ahead, turned right
+             camera_to_world(0.0, 0.5, 0.0, height=-0.5),      # below the floor: a bad pose
+             camera_to_world(0.0, 1.0, 0.0)]                  # its depth is missing
+    rng = np.random.default_rng(0)
+    for index, pose in enumerate(poses):
+        Image.fromarray(rng.integers(0, 256, (HEIGHT, WIDTH, 3), dtype=np.uint8)).save(
+            rgb_dir / f"{index:03d}.png")
+        if index != 3:
+            depth = np.round(render(pose) * 1000).astype(np.uint16)
+            Image.fromarray(depth).save(depth_dir / f"{index:03d}.png")
+    write_log(tmp_path / "trajectory.log", poses)
+    return tmp_path
+
+
+def world_pixel(meta: dict, height: int, x: float, y: float) -> tuple[int, int]:
+    """map_server's rule: pixel (i, j) has its centre at origin + ((j + 0.5) r,
+    (H - i - 0.5) r)."""
+    resolution, (origin_x, origin_y, _) = meta["resolution"], meta["origin"]
+    j = math.floor((x - origin_x) / resolution)
+    i = height - 1 - math.floor((y - origin_y) / resolution)
+    return i, j
+
+
+def test_two_views_fuse_where_the_world_puts_them(sequence, capsys):
+    out = sequence / "fused"
+    assert main(["fuse", str(sequence / "rgb"), "--depth", str(sequence / "depth"),
+                 "--trajectory", str(sequence / "trajectory.log"), "--depth-scale", "1000",
+                 "--intrinsics", str(FOCAL), str(FOCAL), str(WIDTH / 2), str(HEIGHT / 2),
+                 "--method", "all_floor", "--every", "1", "--out", str(out),
+                 "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames_total"] == 4 and summary["frames_fused"] == 2
+    assert summary["skipped"] == {"bad pose": 1, "missing depth": 1}
+    assert summary["completions"] == 2
+    records = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
+    assert [record["status"] for record in records] == ["fused", "fused", "skipped", "skipped"]
+    assert records[1]["x_m"] == pytest.approx(-1.0, abs=0.02)
+    assert records[1]["y_m"] == pytest.approx(1.5, abs=0.02)
+    assert records[1]["yaw_deg"] == pytest.approx(-30.0, abs=0.5)
+    meta = yaml.safe_load((out / "map.yaml").read_text())
+    assert meta["mode"] == "trinary" and meta["resolution"] == pytest.approx(1 / 25.6)
+    levels = np.asarray(Image.open(out / "map.pgm"))
+
+    def level(x: float, y: float) -> int:
+        return int(levels[world_pixel(meta, levels.shape[0], x, y)])
+
+    # the box top is seen (not floor) by both cameras; open floor beside it is free
+    assert level(0.9, 2.7) == 0
+    assert level(-0.5, 2.5) == 254
+    # floor only the second camera sees (left of the first camera's view) is free
+    assert level(-2.6, 3.2) == 254
+    # cells of the grown grid outside both completion windows: unknown, and transparent in
+    # the probability image
+    unknown = levels == 205
+    assert unknown.any() and summary["unknown_cells"] == unknown.sum()
+    alpha = np.asarray(Image.open(out / "floor_probability.png"))[..., 3]
+    assert np.array_equal(alpha == 0, unknown)
+    for name in ("variance.png", "trajectory.png"):
+        assert (out / name).is_file()
+    assert "fused 2 of 4 frames" in capsys.readouterr().out
+
+
+def test_a_malformed_trajectory_stops_with_its_line(sequence, capsys):
+    (sequence / "bad.log").write_text("0 0 1\n1 0 0\n")
+    assert main(["fuse", str(sequence / "rgb"), "--depth", str(sequence / "depth"),
+                 "--trajectory", str(sequence / "bad.log"), "--intrinsics", "80", "80", "80",
+                 "60", "--method", "all_floor", "--out", str(sequence / "out"),
+                 "--quiet"]) == 2
+    assert "bad.log:2: truncated record" in capsys.readouterr().err
+    assert not (sequence / "out").exists()
