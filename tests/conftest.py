@@ -35,3 +35,89 @@ def sampler_runs(tmp_path_factory):
     runs = tmp_path_factory.mktemp("runs")
     save_model(runs / "flow_matching" / "best", objective, modules, resolution=32)
     return runs
+
+
+@pytest.fixture(scope="session")
+def write_ros2_bag():
+    """``write(path, frames, intrinsics, ...)``: a ROS 2 bag written with rosbags, as a
+    camera driver and odometry would record it. ``frames``: ``(stamp_s, rgb uint8 (H, W,
+    3), depth uint16 (H, W) millimetres or None, camera_to_world (4, 4))``; the colour goes
+    out as ``bgr8``, the depth (``16UC1``) ``depth_delay`` seconds after its frame, the
+    pose (``nav_msgs/Odometry``) 10 ms before it."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    rosbags = pytest.importorskip("rosbags")  # noqa: F841  (the ros extra)
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types = store.types
+
+    def header(stamp, frame="camera"):
+        seconds = int(stamp)
+        return types["std_msgs/msg/Header"](
+            stamp=types["builtin_interfaces/msg/Time"](sec=seconds,
+                                                       nanosec=round((stamp - seconds) * 1e9)),
+            frame_id=frame)
+
+    def image(stamp, pixels, encoding):
+        height = pixels.shape[0]
+        data = np.ascontiguousarray(pixels).view(np.uint8).reshape(-1)
+        return types["sensor_msgs/msg/Image"](header=header(stamp), height=height,
+                                              width=pixels.shape[1], encoding=encoding,
+                                              is_bigendian=0, step=len(data) // height,
+                                              data=data)
+
+    def vector(kind, values):
+        return types[f"geometry_msgs/msg/{kind}"](**dict(zip("xyzw", values, strict=False)))
+
+    def odometry(stamp, pose):
+        quaternion = Rotation.from_matrix(pose[:3, :3]).as_quat()
+        covariance = np.zeros(36)
+        return types["nav_msgs/msg/Odometry"](
+            header=header(stamp, "odom"), child_frame_id="camera",
+            pose=types["geometry_msgs/msg/PoseWithCovariance"](
+                pose=types["geometry_msgs/msg/Pose"](position=vector("Point", pose[:3, 3]),
+                                                     orientation=vector("Quaternion",
+                                                                        quaternion)),
+                covariance=covariance),
+            twist=types["geometry_msgs/msg/TwistWithCovariance"](
+                twist=types["geometry_msgs/msg/Twist"](linear=vector("Vector3", (0, 0, 0)),
+                                                       angular=vector("Vector3", (0, 0, 0))),
+                covariance=covariance))
+
+    def camera_info(stamp, intrinsics, width, height):
+        fx, fy, cx, cy = intrinsics
+        return types["sensor_msgs/msg/CameraInfo"](
+            header=header(stamp), height=height, width=width, distortion_model="plumb_bob",
+            d=np.zeros(5), k=np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1.0]),
+            r=np.eye(3).ravel(), p=np.zeros(12), binning_x=0, binning_y=0,
+            roi=types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0,
+                                                          width=0, do_rectify=False))
+
+    def write(path, frames, intrinsics, depth_delay=0.005, late=()):
+        with Writer(path, version=8) as writer:
+            connections = {
+                name: writer.add_connection(topic, msgtype, typestore=store)
+                for name, topic, msgtype in (
+                    ("image", "/camera/color/image_raw", "sensor_msgs/msg/Image"),
+                    ("depth", "/camera/depth/image_raw", "sensor_msgs/msg/Image"),
+                    ("info", "/camera/color/camera_info", "sensor_msgs/msg/CameraInfo"),
+                    ("odom", "/odom", "nav_msgs/msg/Odometry"))}
+
+            def put(name, stamp, message):
+                writer.write(connections[name], round(stamp * 1e9),
+                             store.serialize_cdr(message, message.__msgtype__))
+
+            height, width = frames[0][1].shape[:2]
+            put("info", 0.0, camera_info(0.0, intrinsics, width, height))
+            for index, (stamp, rgb, depth, pose) in enumerate(frames):
+                put("image", stamp, image(stamp, rgb[..., ::-1], "bgr8"))
+                if depth is not None:
+                    delay = 0.05 if index in late else depth_delay
+                    put("depth", stamp + delay, image(stamp + delay, depth, "16UC1"))
+                put("odom", stamp - 0.01, odometry(stamp - 0.01, pose))
+        return path
+
+    return write

@@ -131,3 +131,50 @@ def test_a_malformed_trajectory_stops_with_its_line(sequence, capsys):
                  "--quiet"]) == 2
     assert "bad.log:2: truncated record" in capsys.readouterr().err
     assert not (sequence / "out").exists()
+
+
+def test_a_bag_fuses_like_its_files_and_its_map_bag_matches_the_map(sequence, tmp_path,
+                                                                  write_ros2_bag):
+    from rosbags.highlevel import AnyReader
+
+    poses = [camera_to_world(0.0, 0.0, 0.0), camera_to_world(-1.0, 1.5, math.radians(-30))]
+    frames = []
+    for index, pose in enumerate(poses):
+        rgb = np.asarray(Image.open(sequence / "rgb" / f"{index:03d}.png"))
+        depth = np.asarray(Image.open(sequence / "depth" / f"{index:03d}.png"))
+        frames.append((10.0 + index, rgb, depth, pose))
+    bag = write_ros2_bag(tmp_path / "recording", frames,
+                         (FOCAL, FOCAL, WIDTH / 2, HEIGHT / 2))
+    out = tmp_path / "from_bag"
+    assert main(["fuse", str(bag), "--method", "all_floor", "--every", "1", "--map-bag",
+                 "--out", str(out), "--quiet"]) == 0
+    files = tmp_path / "from_files"
+    (tmp_path / "two.log").write_text("".join(
+        f"{i} {i} {i + 1}\n" + "\n".join(" ".join(f"{v:.12f}" for v in row) for row in pose)
+        + "\n" for i, pose in enumerate(poses)))
+    (tmp_path / "rgb2").mkdir()
+    for index in range(2):
+        (tmp_path / "rgb2" / f"{index:03d}.png").write_bytes(
+            (sequence / "rgb" / f"{index:03d}.png").read_bytes())
+    assert main(["fuse", str(tmp_path / "rgb2"), "--depth", str(sequence / "depth"),
+                 "--trajectory", str(tmp_path / "two.log"), "--depth-scale", "1000",
+                 "--intrinsics", str(FOCAL), str(FOCAL), str(WIDTH / 2), str(HEIGHT / 2),
+                 "--method", "all_floor", "--every", "1", "--out", str(files),
+                 "--quiet"]) == 0
+    levels = np.asarray(Image.open(out / "map.pgm"))
+    assert np.array_equal(levels, np.asarray(Image.open(files / "map.pgm")))
+    with AnyReader([out / "map.bag"]) as reader:
+        messages = [reader.deserialize(raw, connection.msgtype)
+                    for connection, _, raw in reader.messages()]
+    assert len(messages) == 2  # one grid per completion
+    last = messages[-1]
+    grid = np.asarray(last.data, dtype=np.int16).reshape(last.info.height, last.info.width)
+    # nav_msgs rows run bottom-up and hold 100 (1 - P): free in the PGM (P >= 0.5) is
+    # 0..50, occupied 51..100, unknown -1
+    grid = grid[::-1]
+    trinary = np.where(grid < 0, 205, np.where(grid <= 50, 254, 0))
+    assert np.array_equal(trinary, levels)
+    assert (grid[levels == 254] < 50).any() and (grid[levels == 0] > 50).all()
+    meta = yaml.safe_load((out / "map.yaml").read_text())
+    assert (last.info.origin.position.x, last.info.origin.position.y) == pytest.approx(
+        tuple(meta["origin"][:2]))

@@ -13,6 +13,7 @@ from flatlands.commands._common import (
     add_method_arguments,
     add_outlier_argument,
 )
+from flatlands.fusion.bag import DEFAULT_TOPICS
 from flatlands.workflows.fuse import DEFAULT_EVERY, FuseTask, fuse
 
 
@@ -27,18 +28,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "Frames without a pose, a depth or an accepted floor are skipped and counted.",
     )
     parser.add_argument("frames", metavar="FRAMES", help="folder of RGB images (sorted by "
-                        "name; a TUM RGB-D rgb/ folder: named by timestamp)")
-    parser.add_argument("--depth", required=True, metavar="DIR",
-                        help="folder of depth images: the same stem as each image, or for a "
-                        "TUM folder the nearest timestamp within 20 ms")
-    parser.add_argument("--trajectory", required=True, metavar="FILE",
-                        help="camera-to-world poses: TUM RGB-D 'timestamp tx ty tz qx qy qz "
-                        "qw' lines (associated by nearest timestamp within 20 ms) or a "
+                        "name; a TUM RGB-D rgb/ folder: named by timestamp), or a ROS 1 .bag "
+                        "file or ROS 2 bag folder")
+    parser.add_argument("--depth", default=None, metavar="DIR",
+                        help="images: folder of depth images, the same stem as each image, or "
+                        "for a TUM folder the nearest timestamp within 20 ms")
+    parser.add_argument("--trajectory", default=None, metavar="FILE",
+                        help="images: camera-to-world poses, TUM RGB-D 'timestamp tx ty tz qx "
+                        "qy qz qw' lines (associated by nearest timestamp within 20 ms) or a "
                         "Redwood / Open3D .log (one pose per frame, in order)")
     parser.add_argument("--depth-scale", type=POSITIVE_REAL, default=None, metavar="S",
-                        help="stored depth units per metre (TUM: 5000, NYU: 1000)")
-    parser.add_argument("--intrinsics", type=REAL, nargs=4, required=True,
-                        metavar=("FX", "FY", "CX", "CY"), help="pinhole intrinsics in pixels")
+                        help="stored depth units per metre (TUM: 5000, NYU and 16UC1 bag "
+                        "depth: 1000)")
+    parser.add_argument("--intrinsics", type=REAL, nargs=4, default=None,
+                        metavar=("FX", "FY", "CX", "CY"),
+                        help="pinhole intrinsics in pixels (images: required; a bag: its "
+                        "CameraInfo unless given)")
+    bag = parser.add_argument_group("ROS bags (topics default to a RealSense driver and /odom)")
+    for role, default in DEFAULT_TOPICS.items():
+        flag = {"camera_info": "info"}.get(role, role)
+        bag.add_argument(f"--{flag}-topic", default=None, metavar="TOPIC",
+                         help=f"{role.replace('_', ' ')} topic (default {default}; the pose "
+                         "topic holds nav_msgs/Odometry or tf2_msgs/TFMessage)"
+                         if role == "pose" else f"{role.replace('_', ' ')} topic (default "
+                         f"{default})")
+    bag.add_argument("--pose-convention", choices=("optical", "body"), default="optical",
+                     help="the poses are of the camera's optical frame (x right, y down, z "
+                     "forward) or of a REP 103 body frame at the camera (x forward, y left, "
+                     "z up)")
+    bag.add_argument("--camera-frame", default=None, metavar="FRAME",
+                     help="with a tf topic: the child frame whose transforms are the poses")
+    parser.add_argument("--map-bag", action="store_true",
+                        help="also write OUT/map.bag: a ROS 1 bag of nav_msgs/OccupancyGrid on "
+                        "/map, one per completion")
     parser.add_argument("--floor", choices=("segformer", "geometric"), default=None,
                         help="floor pixels from SegFormer (needs --seg-model) or from the "
                         "depth's floor plane (default: geometric)")

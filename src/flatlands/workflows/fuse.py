@@ -5,7 +5,9 @@ Inputs: a folder of RGB images (sorted by name), their depth (``--depth DIR``: t
 stem, as ``flatlands complete`` matches them, or for a TUM RGB-D folder whose names are
 timestamps the nearest depth within 20 ms) and a trajectory
 (:mod:`flatlands.fusion.trajectory`): TUM poses are associated to frames by nearest
-timestamp (the image stems), ``.log`` poses to frames in order.
+timestamp (the image stems), ``.log`` poses to frames in order. Or a ROS 1 ``.bag`` file or
+ROS 2 bag folder (:mod:`flatlands.fusion.bag`): colour, depth, camera info and poses from
+its topics.
 
 Per frame: the first accepted frame fits the floor (RANSAC) and its floor frame becomes the
 map's; every later frame is levelled to that floor from its pose
@@ -21,7 +23,8 @@ Outputs in ``OUT``: ``map.pgm`` + ``map.yaml`` (ROS ``map_server``, trinary: obs
 completed floor free, observed and completed non-floor occupied, never observed or
 completed unknown), ``floor_probability.png`` and ``variance.png`` (RGBA, transparent where
 unknown), ``trajectory.png`` (the map with the path), ``frames.jsonl`` (one record per
-frame) and ``summary.json``.
+frame) and ``summary.json``; with ``map_bag``, ``map.bag``: a ROS 1 bag with one
+``nav_msgs/OccupancyGrid`` per completion.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -51,17 +54,20 @@ class FuseTask:
     """What ``flatlands fuse`` was asked to do (its options, by the same names).
 
     Attributes:
-        frames: folder of RGB images.
-        trajectory: TUM RGB-D or ``.log`` trajectory file.
+        frames: folder of RGB images, or a ROS bag.
         out: output folder.
-        depth: folder of depth images.
+        trajectory: TUM RGB-D or ``.log`` trajectory file (images).
+        depth: folder of depth images (images).
+        image_topic, depth_topic, info_topic, pose_topic, pose_convention, camera_frame:
+            how a bag is read (:func:`flatlands.fusion.bag.read_bag_frames`).
+        map_bag: also write ``OUT/map.bag`` (OccupancyGrid per completion).
         every: complete every N accepted frames (and after the last).
         the rest: as :class:`~flatlands.workflows.complete.CompleteTask`.
     """
 
     frames: str
-    trajectory: str
     out: str
+    trajectory: str | None = None
     depth: str | None = None
     depth_scale: float | None = None
     intrinsics: tuple[float, float, float, float] | None = None
@@ -81,18 +87,60 @@ class FuseTask:
     outlier_rule: str | None = None
     device: str | None = None
     runtime: str | None = None
+    image_topic: str | None = None
+    depth_topic: str | None = None
+    info_topic: str | None = None
+    pose_topic: str | None = None
+    pose_convention: str = "optical"
+    camera_frame: str | None = None
+    map_bag: bool = False
     overwrite: bool = False
     quiet: bool = False
 
 
 @dataclass
 class Frame:
-    """One input frame and the pose associated with it (None: no pose)."""
+    """One input frame and the pose associated with it (None: no pose).
+
+    A frame from files names its image and depth; one from a bag carries its arrays
+    (``rgb``, ``depth_m``) and intrinsics.
+    """
 
     image: Path
     depth: Path | None
     pose: np.ndarray | None
     timestamp: float | None
+    rgb: np.ndarray | None = None
+    depth_m: np.ndarray | None = None
+    intrinsics: tuple[float, float, float, float] | None = None
+
+    @property
+    def stem(self) -> str:
+        return self.image.stem if self.rgb is None else f"{self.timestamp:.6f}"
+
+
+def is_bag(path: Path) -> bool:
+    """A ROS 1 ``.bag`` file or a ROS 2 bag folder (one holding ``metadata.yaml``)."""
+    return (path.is_file() and path.suffix == ".bag") or (path / "metadata.yaml").is_file()
+
+
+def bag_frames(task: FuseTask) -> list[Frame]:
+    """The frames of the bag ``task.frames`` (its arrays in memory)."""
+    from flatlands.fusion.bag import read_bag_frames
+
+    topics = {role: topic for role, topic in (
+        ("image", task.image_topic), ("depth", task.depth_topic),
+        ("camera_info", task.info_topic), ("pose", task.pose_topic)) if topic}
+    frames = []
+    for frame in read_bag_frames(task.frames, topics, depth_scale=task.depth_scale or 1000.0,
+                                 pose_convention=task.pose_convention,
+                                 camera_frame=task.camera_frame):
+        frames.append(Frame(Path(task.frames), None, frame.camera_to_world, frame.timestamp,
+                            rgb=frame.rgb, depth_m=frame.depth,
+                            intrinsics=task.intrinsics or frame.intrinsics))
+    if not frames:
+        raise FlatLandsDataError(task.frames, "no colour image in the bag")
+    return frames
 
 
 def _stamp(path: Path) -> float | None:
@@ -113,8 +161,12 @@ def list_frames(task: FuseTask) -> list[Frame]:
     from flatlands.workflows.complete import list_images, match_depth
 
     folder = Path(task.frames)
+    if is_bag(folder):
+        return bag_frames(task)
     if not folder.is_dir():
-        raise FlatLandsDataError(folder, "FRAMES must be a folder of images")
+        raise FlatLandsDataError(folder, "FRAMES must be a folder of images or a ROS bag")
+    if task.trajectory is None:
+        raise FlatLandsDataError(folder, "a folder of images needs --trajectory FILE")
     images = list_images(folder)
     if not images:
         raise FlatLandsDataError(folder, "no .jpg, .jpeg or .png image in the folder")
@@ -213,7 +265,14 @@ class Fusion:
         from flatlands.fusion.pose import frame_on_floor, world_to_floor
         from flatlands.workflows.complete import load_frame
 
-        rgb, depth, intrinsics = load_frame(self.context, frame.image, frame.depth)
+        if frame.rgb is not None:  # from a bag
+            from flatlands.frontend.intrinsics import Intrinsics
+
+            rgb, depth = frame.rgb, frame.depth_m
+            height, width = rgb.shape[:2]
+            intrinsics = Intrinsics(*frame.intrinsics, width=width, height=height)
+        else:
+            rgb, depth, intrinsics = load_frame(self.context, frame.image, frame.depth)
         options = dict(floor=self.context.floor, depth_model=self.context.depth_model,
                        segmenter=self.context.segmenter, config=self.context.config)
         if self.world_to_floor is None:  # the first frame's floor is the map's
@@ -252,6 +311,22 @@ class Fusion:
         return {"completed_cells": written, "completion_s": seconds}
 
 
+def _snapshot(fusion: Fusion, frame: Frame, position: int
+              ) -> tuple[float, np.ndarray, tuple[float, float]]:
+    """``(time s, floor probability, map origin (x, y) m)`` of the map now, for map.bag (a
+    frame without a timestamp is stamped by its position)."""
+    stamp = frame.timestamp if frame.timestamp is not None else float(position)
+    return stamp, fusion.grid.floor_probability(), map_origin_m(fusion.grid.origin,
+                                                                fusion.grid.shape[0])
+
+
+def map_origin_m(origin: tuple[float, float], height: int) -> tuple[float, float]:
+    """The map image's lower-left corner in the first frame's floor frame, metres, for the
+    fused grid's origin cell ``(R0, C0)`` and ``height`` rows (``map_server``: pixel ``(i, j)``
+    has its centre at ``origin + ((j + 0.5) r, (H - i - 0.5) r)``)."""
+    return -(origin[1] + 0.5) * CELL_SIZE_M, (origin[0] - height + 0.5) * CELL_SIZE_M
+
+
 def trinary_map(probability: np.ndarray) -> np.ndarray:
     """uint8 ``map_server`` levels of a fused floor probability (NaN = unknown): free where
     P >= 0.5, occupied below, unknown where NaN."""
@@ -266,8 +341,7 @@ def map_yaml(image_name: str, origin: tuple[float, float], height: int) -> str:
     """``map_server`` YAML of the fused map: image column along the map's x (the first
     frame's right), row 0 at its largest y (the first frame's forward); the origin is the
     image's lower-left corner in the floor frame of the first frame."""
-    origin_x = -(origin[1] + 0.5) * CELL_SIZE_M
-    origin_y = (origin[0] - height + 0.5) * CELL_SIZE_M
+    origin_x, origin_y = map_origin_m(origin, height)
     return (f"image: {image_name}\nresolution: {CELL_SIZE_M!r}\n"
             f"origin: [{origin_x!r}, {origin_y!r}, 0.0]\nnegate: 0\n"
             "occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n")
@@ -341,6 +415,10 @@ def fuse(task: FuseTask) -> int:
                                  "replace it)")
     frames = list_frames(task)
     complete_task = _complete_task(task)
+    from_bag = frames[0].rgb is not None
+    if from_bag:  # the bag holds the depth and the camera info
+        complete_task = replace(complete_task, depth=str(task.frames),
+                                intrinsics=frames[0].intrinsics)
     context, model_loading = build_context(complete_task)
     out.mkdir(parents=True, exist_ok=True)
     fusion = Fusion(context)
@@ -349,22 +427,26 @@ def fuse(task: FuseTask) -> int:
     started = time.perf_counter()
     accepted = 0
     lines = []
+    snapshots: list[tuple[float, np.ndarray, tuple[float, float]]] = []
     for position, frame in enumerate(tqdm(frames, desc="fuse", unit="frame",
                                           disable=task.quiet)):
         record: dict[str, Any] = {"frame": position, "image": str(frame.image),
                                   "depth": None if frame.depth is None else str(frame.depth),
-                                  "timestamp": frame.timestamp, "status": "fused"}
+                                  "stem": frame.stem, "timestamp": frame.timestamp,
+                                  "status": "fused"}
         reason = None
         if frame.pose is None:
             reason = "no pose within 20 ms" if frame.timestamp is not None else "no pose"
-        elif task.depth is not None and frame.depth is None:
+        elif (frame.depth_m is None) if from_bag else (task.depth is not None
+                                                        and frame.depth is None):
             reason = "missing depth"
         if reason is None:
             try:
                 record.update(fusion.add(frame))
                 accepted += 1
                 if accepted % task.every == 0:
-                    record.update(fusion.complete(observation_seed(task.seed, frame.image.stem)))
+                    record.update(fusion.complete(observation_seed(task.seed, frame.stem)))
+                    snapshots.append(_snapshot(fusion, frame, position))
             except FrontEndError as error:
                 reason = (error.reason if error.reason.startswith("bad pose")
                           else f"rejected floor fit: {error.reason}")
@@ -379,11 +461,18 @@ def fuse(task: FuseTask) -> int:
         raise FlatLandsDataError(task.frames, f"no frame could be fused ({skipped})")
     if accepted % task.every != 0:  # the last accepted frame is always completed
         last = next(record for record in reversed(records) if record["status"] == "fused")
-        last.update(fusion.complete(observation_seed(task.seed, Path(last["image"]).stem)))
+        last.update(fusion.complete(observation_seed(task.seed, last["stem"])))
+        snapshots.append(_snapshot(fusion, frames[last["frame"]], last["frame"]))
         lines = [json.dumps(record) for record in records]
     seconds = time.perf_counter() - started
     atomic_write_text(out / "frames.jsonl", "\n".join(lines) + "\n")
     counts = write_fused(out, fusion)
+    if task.map_bag:
+        from flatlands.fusion.bag import write_occupancy_bag
+
+        target = out / "map.bag"
+        target.unlink(missing_ok=True)
+        write_occupancy_bag(target, snapshots, CELL_SIZE_M)
     summary = {"frames": str(task.frames), "depth": task.depth,
                "trajectory": str(task.trajectory), "method": complete_task.method,
                "checkpoint": complete_task.checkpoint, "samples": complete_task.samples,
