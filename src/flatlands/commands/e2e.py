@@ -9,6 +9,7 @@ from flatlands.build.plan import SOURCE_KINDS
 from flatlands.build.runner import BuildConfig
 from flatlands.commands._common import (
     COUNT,
+    NON_NEGATIVE_REAL,
     POSITIVE_INT,
     POSITIVE_REAL,
     SEED,
@@ -69,6 +70,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_outlier_argument(parser)
     parser.add_argument("--batch-size", type=POSITIVE_INT, default=16,
                         help="observations per method call (default: 16)")
+    study = parser.add_argument_group(
+        "trajectories (--trajectory: the fusion study, procedural scenes; OUT/"
+        "trajectory_study.md)")
+    study.add_argument("--trajectory", action="store_true",
+                       help="drive a robot along a path through each scene, fuse its frames "
+                       "and score the map as frames accumulate, with and without completion, "
+                       "and by path feasibility (flatlands.workflows.trajectory_study)")
+    study.add_argument("--frames", type=POSITIVE_INT, default=20,
+                       help="frames per trajectory (default: 20)")
+    study.add_argument("--odometry-noise", type=NON_NEGATIVE_REAL, nargs=2, default=(0.0, 0.0),
+                       metavar=("M", "DEG"), help="random-walk drift of the believed pose "
+                       "per step, metres and degrees (default: 0 0)")
+    study.add_argument("--profile", choices=("default", "real"), default="default",
+                       help="procedural layout profile (default: default)")
+    study.add_argument("--goals", type=POSITIVE_INT, default=50,
+                       help="path-feasibility goals per scene (default: 50)")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run, _parser=parser)
@@ -82,8 +99,50 @@ def default_methods(conditioning: str) -> list[str]:
     return ["all_floor", *dict.fromkeys(shipped)]
 
 
+def run_trajectories(args: argparse.Namespace) -> int:
+    """``e2e --trajectory``: the fusion study (:mod:`flatlands.workflows.trajectory_study`)."""
+    from flatlands.methods import create_method, method_classes
+    from flatlands.workflows.trajectory_study import (
+        TrajectoryStudyConfig,
+        run_trajectory_study,
+    )
+
+    parser: argparse.ArgumentParser = args._parser
+    if args.kind != "procedural" or args.scenes < 1:
+        parser.error("--trajectory drives through procedural scenes: --from procedural "
+                     "--scenes N (N >= 1)")
+    methods = []
+    for text in args.methods or default_methods("open"):
+        try:
+            spec = MethodSpec.parse(text)
+            cls = method_classes().get(spec.name)
+            options = {"conditioning": "open"}
+            if cls is not None and cls.needs_checkpoint:
+                options["device"] = "cpu"
+            method = create_method(spec.name, spec.checkpoint, **options)
+        except (KeyError, ValueError) as error:
+            parser.error(str(error.args[0] if error.args else error))
+        samples = args.samples if method.stochastic else 1
+        label = spec.name if spec.checkpoint is None else f"{spec.name} ({spec.checkpoint})"
+        methods.append((label, method, samples))
+    config = TrajectoryStudyConfig(scenes=args.scenes, frames=args.frames, seed=args.seed,
+                                   profile=args.profile, odometry_noise_m=args.odometry_noise[0],
+                                   odometry_noise_deg=args.odometry_noise[1], goals=args.goals)
+    summary = run_trajectory_study(config, methods, args.out, progress=not args.quiet)
+    for entry in summary["methods"]:
+        means = entry["means"]
+        print(f"{entry['method']}: final IoU {means['final_iou']:.3f} observed, "
+              f"{means['final_iou_completed']:.3f} completed; frames saved "
+              f"{means['frames_saved']:.0%}; feasible paths {means['feasible_observed']:.0%} "
+              f"observed, {means['feasible_completed']:.0%} completed")
+    print(f"tables in {args.out}/trajectory_study.md")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
+    if args.trajectory:
+        return run_trajectories(args)
     if args.per_scene < 1 or args.samples < 1 or args.batch_size < 1:
         parser.error("--per-scene, --samples and --batch-size must be >= 1")
     options = {}

@@ -182,6 +182,15 @@ class FusedGrid:
         self.observations[region] += seen.astype(np.uint16)
         return int(seen.sum())
 
+    def window_cells(self, pose: Pose2D) -> np.ndarray:
+        """bool ``(H, W)``: the cells the 256 x 256 window at ``pose`` covers (the grid grows
+        to hold it)."""
+        region, values = self._to_fused(np.ones((GRID_SIZE, GRID_SIZE), dtype=np.uint8),
+                                        pose, 0)
+        covered = np.zeros(self.shape, dtype=bool)
+        covered[region] = values.astype(bool)
+        return covered
+
     def observed(self) -> np.ndarray:
         """bool ``(H, W)``: cells some frame observed."""
         return self.observations > 0

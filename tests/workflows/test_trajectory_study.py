@@ -1,0 +1,116 @@
+"""The fusion study along trajectories: paths through free space, the truth on the fused
+map, odometry drift, and the study end to end on a procedural scene."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+
+from flatlands.cli import main
+from flatlands.scenes.scene import BEVScene, SceneMetadata
+from flatlands.workflows.trajectory_study import (
+    MIN_PATH_M,
+    _noisy,
+    robot_path,
+    truth_on_map,
+)
+
+
+def corridor_scene() -> BEVScene:
+    """An L of floor 1 m wide at 0.1 m cells: along the bottom (y in [0, 1]) from x = 0 to
+    8 m, then up the right end (x in [7, 8]) to y = 6 m; world origin at the bottom-left."""
+    rows, cols = 60, 80
+    floor = np.zeros((rows, cols), dtype=bool)
+    floor[rows - 10:, :] = True       # y in [0, 1)
+    floor[:, cols - 10:] = True       # x in [7, 8)
+    return BEVScene(floor=floor, height=np.zeros((rows, cols), dtype=np.float32),
+                    valid=np.ones((rows, cols), dtype=bool), resolution_m=0.1,
+                    origin_m=(0.0, 0.0), metadata=SceneMetadata("Test", "corridor"))
+
+
+def test_the_robot_drives_the_length_of_the_free_space_facing_along_it():
+    scene = corridor_scene()
+    path = robot_path(scene, 12, np.random.default_rng(0))
+    assert path is not None and len(path) == 12
+    for x, y, _ in path:  # every pose on floor, at least the robot radius from the walls
+        col, row = int(x / 0.1), scene.shape[0] - 1 - int(y / 0.1)
+        assert scene.floor[row, col]
+        assert 0.2 < (y if y < 1 else x - 7) < 0.8
+    length = sum(math.dist(a[:2], b[:2]) for a, b in itertools.pairwise(path))
+    assert length >= MIN_PATH_M
+    # headings follow the corridor: along x on the bottom leg, along y on the right leg
+    for x, y, heading in path[1:-2]:  # the ends may turn into the corners
+        if x < 6:
+            assert min(abs(heading), abs(abs(heading) - 180)) < 30
+        elif y > 2:
+            assert abs(abs(heading) - 90) < 30
+
+
+def test_a_scene_without_a_long_path_gives_none():
+    scene = corridor_scene()
+    tiny = BEVScene(floor=scene.floor[:, :20] & False | np.pad(np.ones((10, 10), bool),
+                                                             ((50, 0), (10, 0)))[:, :20],
+                    height=scene.height[:, :20], valid=scene.valid[:, :20],
+                    resolution_m=0.1, origin_m=(0.0, 0.0), metadata=scene.metadata)
+    assert robot_path(tiny, 5, np.random.default_rng(0)) is None
+
+
+def test_the_truth_lands_on_the_map_where_the_first_frame_sees_it():
+    scene = corridor_scene()
+    # the map's floor frame: origin at world (1, 0.5), forward = world +x, right = world -y
+    world_to_floor = np.eye(4)
+    world_to_floor[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    world_to_floor[:3, 3] = world_to_floor[:3, :3] @ -np.array([1.0, 0.5, 0.0])
+    floor, valid = truth_on_map(scene, world_to_floor, (192.0, 128.0), (256, 256))
+    # 3 m forward (world x = 4, y = 0.5) is the corridor; 3 m to the left (world y = 3.5,
+    # x = 1) is not floor but inside the scene; 2 m behind (world x = -1) is off the scene
+    cells = 25.6 * 3
+    assert floor[round(192 - cells), 128]
+    assert valid[192, round(128 - cells)] and not floor[192, round(128 - cells)]
+    assert not valid[round(192 + 25.6 * 2), 128] and valid[round(192 + 25.6 * 0.5), 128]
+
+
+def test_odometry_drift_is_a_random_walk_from_the_first_pose():
+    poses = [np.eye(4) for _ in range(30)]
+    for index, pose in enumerate(poses):
+        pose[0, 3] = index * 0.5
+    exact = _noisy(poses, 0.0, 0.0, np.random.default_rng(0))
+    assert all(np.array_equal(a, b) for a, b in zip(exact, poses, strict=True))
+    drifted = _noisy(poses, 0.05, 1.0, np.random.default_rng(0))
+    assert np.array_equal(drifted[0], poses[0])
+    errors = [float(np.hypot(*(d[:2, 3] - p[:2, 3]))) for d, p in zip(drifted, poses,
+                                                                     strict=True)]
+    assert errors[-1] > errors[1] > 0
+    for moved in drifted:  # still rigid
+        np.testing.assert_allclose(moved[:3, :3] @ moved[:3, :3].T, np.eye(3), atol=1e-12)
+
+
+def test_the_study_runs_end_to_end_and_repeats_under_its_seed(tmp_path, capsys):
+    command = ["e2e", "--from", "procedural", "--scenes", "1", "--trajectory", "--frames",
+               "4", "--seed", "3", "--methods", "all_floor", "--goals", "10", "--quiet"]
+    assert main([*command, "--out", str(tmp_path / "a")]) == 0
+    assert main([*command, "--out", str(tmp_path / "b")]) == 0
+    first = json.loads((tmp_path / "a" / "trajectory_study.json").read_text())
+    second = json.loads((tmp_path / "b" / "trajectory_study.json").read_text())
+    assert first == second
+    (entry,) = first["methods"]
+    (row,) = entry["scenes"]
+    assert len(row["iou"]) == len(row["iou_completed"]) == 4
+    assert all(0 <= value <= 1 for value in row["iou"] + row["iou_completed"])
+    assert 1 <= row["frames_to_final_iou"] <= 4 and 0 <= row["frames_saved"] < 1
+    assert row["paths_observed"]["goals"] == row["paths_completed"]["goals"] <= 10
+    # everything the robot observed stays in the completed map, so completion can only add
+    # floor: with All-Floor every truly free goal near the path is reachable
+    assert row["paths_completed"]["found"] >= row["paths_observed"]["found"]
+    assert "all_floor: final IoU" in capsys.readouterr().out
+    assert "| all_floor | 1 | 1 |" in (tmp_path / "a" / "trajectory_study.md").read_text()
+    assert not math.isnan(entry["means"]["final_iou"])
+
+
+def test_trajectory_needs_procedural_scenes(tmp_path):
+    with pytest.raises(SystemExit):
+        main(["e2e", "--from", "procedural", "--trajectory", "--out", str(tmp_path)])
