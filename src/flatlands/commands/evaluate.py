@@ -41,6 +41,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--gallery", type=COUNT, default=GALLERY_SIZE, metavar="N",
                         help="keep the samples of the first N observations in OUT/gallery for "
                         f"`flatlands report` figures (default: {GALLERY_SIZE}; 0: none)")
+    parser.add_argument("--paths", type=COUNT, default=0, metavar="N",
+                        help="also score path feasibility: plan on the first sample from the "
+                        "camera to N goals on true floor in U & V and check the paths "
+                        "against the truth (columns path_found, path_feasible, "
+                        "path_length_ratio; default: 0, not scored)")
     data = parser.add_argument_group("data")
     add_data_arguments(data)
     for action in data._group_actions:
@@ -64,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
                    every=args.every, skip_invalid=args.skip_invalid,
                    ood_sources=tuple(args.ood_source) if args.ood_source else None,
                    overwrite=args.overwrite, progress=not args.quiet,
-                   gallery=args.gallery)
+                   gallery=args.gallery, paths=args.paths)
     swept = [name for name in SWEEP_PARAMETERS if len(getattr(args, name) or ()) > 1]
     if len(swept) > 1:
         parser.error("sweep one of --guidance and --steps at a time")

@@ -27,7 +27,12 @@ from typing import Any
 from tqdm import tqdm
 
 from flatlands.errors import FlatLandsDataError
-from flatlands.evaluation.scoring import ATTRIBUTE_COLUMNS, METRIC_COLUMNS, score_batch
+from flatlands.evaluation.scoring import (
+    ATTRIBUTE_COLUMNS,
+    METRIC_COLUMNS,
+    PATH_COLUMNS,
+    score_batch,
+)
 from flatlands.evaluation.sources import MethodSamples, PredictionSamples
 from flatlands.evaluation.tables import render_tables, summarize
 from flatlands.files import (
@@ -90,7 +95,9 @@ def _check_run(out: Path, settings: dict[str, Any], overwrite: bool) -> None:
 
 
 def _csv_text(records: Sequence[dict[str, Any]], samples: int) -> str:
-    columns = [*ATTRIBUTE_COLUMNS, *METRIC_COLUMNS, *[f"best_of_{k + 1}" for k in range(samples)]]
+    paths = list(PATH_COLUMNS) if PATH_COLUMNS[0] in records[0] else []
+    columns = [*ATTRIBUTE_COLUMNS, *METRIC_COLUMNS, *paths,
+               *[f"best_of_{k + 1}" for k in range(samples)]]
     rows = ({**record, **{f"best_of_{k + 1}": v for k, v in enumerate(record["best_of_k"])}}
             for record in records)
     return csv_text(columns, rows)
@@ -119,6 +126,7 @@ def evaluate(
     overwrite: bool = False,
     progress: bool = True,
     gallery: int = GALLERY_SIZE,
+    paths: int = 0,
 ) -> dict[str, Any]:
     """Score ``source`` on the observations of ``data`` and write ``OUT`` (see module doc).
 
@@ -139,6 +147,8 @@ def evaluate(
         overwrite: discard an earlier run in ``out`` instead of resuming it.
         gallery: keep the samples of the first ``gallery`` scored observations in
             ``OUT/gallery`` (they do not change the scores, so not part of ``run.json``).
+        paths: path-feasibility goals per observation (0: not scored;
+            :func:`~flatlands.evaluation.scoring.path_records`).
 
     Returns:
         The summary dict (also written to ``OUT/summary.json``).
@@ -158,6 +168,8 @@ def evaluate(
                 "skip_invalid": skip_invalid, **source.describe()}
     if every != 1:  # recorded only when used, so earlier run.json files still match
         settings["every"] = every
+    if paths:
+        settings["paths"] = paths
     fresh = not (out / RUN_FILE).exists()  # no earlier run here: a failure removes its files
     created = [path for path in (out, *(out / name for name in _RUN_OUTPUTS))
                if not path.exists()]
@@ -169,7 +181,7 @@ def evaluate(
                 remove_temporary_files(folder)  # left by a killed run
         return _score(observations, indices, source, out, data, batch_size=batch_size,
                       skip_invalid=skip_invalid, progress=progress, gallery=gallery,
-                      settings=settings)
+                      settings=settings, paths=paths)
     except Exception:  # not KeyboardInterrupt: an interrupted run stays resumable
         if fresh:
             _remove_created(out, created)
@@ -220,7 +232,7 @@ def _warn_unmatched(source: SampleSource, observations: Any, data: str | Path) -
 
 def _score(observations: Any, indices: Sequence[int], source: SampleSource, out: Path,
            data: str | Path, *, batch_size: int, skip_invalid: bool, progress: bool,
-           gallery: int, settings: dict[str, Any]) -> dict[str, Any]:
+           gallery: int, settings: dict[str, Any], paths: int = 0) -> dict[str, Any]:
     """Score the batches of ``indices`` (resuming finished ones) and write the results."""
     count = len(indices)
     records: list[dict[str, Any]] = []
@@ -242,7 +254,7 @@ def _score(observations: Any, indices: Sequence[int], source: SampleSource, out:
                         raise
                     batch_skipped.append(str(error))
             samples = source(batch) if batch else None
-            batch_records = score_batch(batch, samples) if batch else []
+            batch_records = score_batch(batch, samples, paths) if batch else []
             for i, obs in enumerate(batch):
                 if start + i < gallery:  # skipped invalid ones only shift the gallery
                     write_prediction(out / GALLERY_DIR, obs.obs_id, samples[i])

@@ -29,6 +29,38 @@ METRIC_COLUMNS: tuple[str, ...] = (
 """Per-observation metrics: ``umr/iou/f1`` of the first sample, ``*_best`` of the
 best-IoU sample (oracle best-of-K), the stochastic metrics, and the boundary study."""
 
+PATH_COLUMNS: tuple[str, ...] = ("path_goals", "path_found", "path_feasible",
+                                 "path_length_ratio")
+"""Path feasibility of the first sample (:func:`path_records`), when asked for."""
+
+ROBOT_RADIUS_CELLS: int = 6
+"""The robot's footprint around the camera cell, free in every planned map (0.23 m: the
+robot stands there, though the camera never sees it)."""
+
+
+def path_records(observations: Sequence[Observation], samples: np.ndarray, goals: int,
+                 seed: int = 0) -> list[dict[str, float]]:
+    """Path feasibility of each observation's first completion: from the camera cell to up
+    to ``goals`` goals drawn on true floor in U & V (seeded by ``(seed, obs_id)``), planned
+    on the completion with the robot's footprint free, checked against F*
+    (:func:`flatlands.planning.path_feasibility`)."""
+    from flatlands.grid import CAMERA_CELL
+    from flatlands.methods.base import observation_seed
+    from flatlands.planning import path_feasibility, sample_goals
+
+    rows, cols = np.indices(samples.shape[-2:])
+    footprint = np.hypot(rows - CAMERA_CELL[0], cols - CAMERA_CELL[1]) <= ROBOT_RADIUS_CELLS
+    records = []
+    for index, obs in enumerate(observations):
+        rng = np.random.default_rng(observation_seed(seed, obs.obs_id))
+        targets = sample_goals(obs.floor & obs.unobserved & obs.valid, goals, rng)
+        result = path_feasibility(samples[index, 0] | footprint, obs.floor | footprint,
+                                  CAMERA_CELL, targets)
+        records.append({"path_goals": result.goals, "path_found": result.found,
+                        "path_feasible": result.feasible,
+                        "path_length_ratio": result.length_ratio})
+    return records
+
 
 def stack_evidence(observations: Sequence[Observation]) -> dict[str, np.ndarray]:
     """Stack the maps of a batch: bool ``(N, H, W)`` arrays keyed by map name."""
@@ -39,17 +71,19 @@ def stack_evidence(observations: Sequence[Observation]) -> dict[str, np.ndarray]
 
 
 def score_batch(
-    observations: Sequence[Observation], samples: np.ndarray
+    observations: Sequence[Observation], samples: np.ndarray, paths: int = 0
 ) -> list[dict[str, Any]]:
     """Score K completions per observation.
 
     Args:
         observations: N observations (canonical grid).
         samples: bool ``(N, K, H, W)`` clamped completions, in the observations' order.
+        paths: path-feasibility goals per observation (0: none; :func:`path_records`).
 
     Returns:
-        N records (dicts) with :data:`ATTRIBUTE_COLUMNS`, :data:`METRIC_COLUMNS` and
-        ``best_of_k`` (list of K floats: best-of-k IoU over the first k samples).
+        N records (dicts) with :data:`ATTRIBUTE_COLUMNS`, :data:`METRIC_COLUMNS` (and
+        :data:`PATH_COLUMNS` when ``paths``) and ``best_of_k`` (list of K floats: best-of-k
+        IoU over the first k samples).
     """
     maps = stack_evidence(observations)
     region = maps["unobserved"] & maps["valid"]
@@ -86,4 +120,8 @@ def score_batch(
         record["hard"] = int(bool(values["hard"][i]))
         record["best_of_k"] = [float(v) for v in curve[i]]
         records.append(record)
+    if paths:
+        for record, extra in zip(records, path_records(observations, samples, paths),
+                                 strict=True):
+            record.update(extra)
     return records

@@ -98,6 +98,9 @@ def summarize(records: Sequence[Record], method: str, samples: int) -> dict[str,
             "var_interior": _stat(records, "var_interior"),
             "var_boundary": _stat(records, "var_boundary"),
         },
+        **({"paths": {column: _stat(records, column) for column in
+                      ("path_goals", "path_found", "path_feasible", "path_length_ratio")}}
+           if records and "path_feasible" in records[0] else {}),
     }
 
 
@@ -223,6 +226,17 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
         ratio = edge[0] / interior[0] if interior[0] > 0 else float("nan")
         return [_sci(interior), _sci(edge), "–" if not np.isfinite(ratio) else f"{ratio:.1f}×"]
 
+    if all("paths" in s for s in summaries):
+        section(
+            "Path feasibility",
+            "From the camera to goals on true floor in U & V, planned on the first sample "
+            "(8-connected, no corner cutting, the robot's footprint free): the share of goals "
+            "with a path, the share whose path lies on true floor, and a feasible path's "
+            "length over the shortest in the truth.",
+            ["Method", "K", "goals", "found ↑", "feasible ↑", "length ratio"],
+            _rows(summaries, lambda s: [format_stat(s["paths"][m]) for m in (
+                "path_goals", "path_found", "path_feasible", "path_length_ratio")]),
+        )
     section(
         "Boundary variance", "Mean per-cell variance on the interior (>= 7 cells from GT "
         "non-floor) and boundary (within 7 cells of a floor edge) parts of U.",
