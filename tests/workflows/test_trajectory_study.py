@@ -109,6 +109,12 @@ def test_the_study_runs_end_to_end_and_repeats_under_its_seed(tmp_path, capsys):
     assert "all_floor: final IoU" in capsys.readouterr().out
     assert "| all_floor | 1 | 1 |" in (tmp_path / "a" / "trajectory_study.md").read_text()
     assert not math.isnan(entry["means"]["final_iou"])
+    # the report gets the table and the curves
+    report = tmp_path / "report"
+    assert main(["report", str(tmp_path / "a"), "--out", str(report)]) == 0
+    text = (report / "report.md").read_text()
+    assert "## Fusion along trajectories" in text and "| all_floor | 1 |" in text
+    assert (report / "figures" / "trajectories_00.png").is_file()
 
 
 def test_trajectory_needs_procedural_scenes(tmp_path):

@@ -262,6 +262,12 @@ def _write_page(root: Path, found: Discovered, config: ReportConfig) -> dict[str
             case.valid, case.solutions, samples, dpi=config.dpi),
             f"{case_name}: the shared F_obs, the solutions and each method's samples, with "
             "their per-cell variance.")
+    for number, study in enumerate(found.trajectories):
+        page.section("Fusion along trajectories", trajectory_table(study))
+        page.figure(figures.trajectory_curves(folder / f"trajectories_{number:02d}.png",
+                                              study["methods"], dpi=config.dpi),
+                    "Map IoU near the path against frames fused, mean over scenes: the "
+                    "observed map alone (dashed) and completed by each method.")
     if notes:
         page.section("Notes", "\n".join(f"- {note}" for note in notes))
     atomic_write_text(root / MARKDOWN_FILE, page.text())
@@ -271,6 +277,23 @@ def _write_page(root: Path, found: Discovered, config: ReportConfig) -> dict[str
                 "summaries": summaries}
     atomic_write_json(root / JSON_FILE, nan_to_none(manifest))
     return manifest
+
+
+def trajectory_table(study: dict[str, Any]) -> str:
+    """The trajectory study's method means as Markdown (from ``trajectory_study.json``)."""
+    config = study["config"]
+    lines = [f"{config['scenes']} procedural scenes (seed {config['seed']}), {config['frames']} "
+             f"frames each, odometry noise {config['odometry_noise_m']} m / "
+             f"{config['odometry_noise_deg']} deg per step.", "",
+             "| method | K | final IoU, observed | final IoU, completed | frames saved | "
+             "feasible paths, observed | feasible paths, completed |",
+             "|---|---|---|---|---|---|---|"]
+    for entry in study["methods"]:
+        means = entry["means"]
+        lines.append(f"| {entry['method']} | {entry['samples']} | {means['final_iou']:.3f} | "
+                     f"{means['final_iou_completed']:.3f} | {means['frames_saved']:.0%} | "
+                     f"{means['feasible_observed']:.0%} | {means['feasible_completed']:.0%} |")
+    return "\n".join(lines)
 
 
 def to_html(markdown_text: str, root: Path, title: str) -> str:
@@ -305,7 +328,7 @@ def build_report(inputs: Sequence[str | Path], out: str | Path,
     """
     config = config or ReportConfig()
     found = discover(list(inputs))
-    if not (found.evaluations or found.sweeps or found.studies):
+    if not (found.evaluations or found.sweeps or found.studies or found.trajectories):
         raise FlatLandsDataError(", ".join(map(str, inputs)), "nothing to report")
     with folder_writer(out) as staging:
         (staging / FIGURES_DIR).mkdir()

@@ -738,6 +738,46 @@ def guidance_curve(path: str | Path, rows: Sequence[Mapping[str, Any]],
     return write_png(figure, path, dpi)
 
 
+# --- 8b. fusion along trajectories ----------------------------------------------------------
+
+
+def trajectory_curves(path: str | Path, methods: Sequence[Mapping[str, Any]], *,
+                      dpi: int = DEFAULT_DPI) -> Path:
+    """Map IoU against frames fused, mean over scenes: each method's completed map (solid)
+    and the observed map alone (dashed, the same for every method: drawn once).
+
+    Args:
+        path: the PNG to write.
+        methods: ``trajectory_study.json``'s ``methods`` entries (``method``, ``scenes``
+            with per-frame ``iou`` and ``iou_completed`` lists).
+    """
+    title = "Fused map IoU along the trajectories"
+    if not methods or not methods[0]["scenes"]:
+        return _message_figure(path, title, "no scene", dpi)
+    colours = method_colours([entry["method"] for entry in methods])
+    figure = _figure(6.4, 4.0, dpi)
+    ax = figure.subplots()
+
+    def mean_curve(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
+        length = min(len(row[key]) for row in rows)
+        values = np.array([[_number(v) for v in row[key][:length]] for row in rows])
+        return np.nanmean(values, axis=0)
+
+    observed = mean_curve(methods[0]["scenes"], "iou")
+    frames = np.arange(1, len(observed) + 1)
+    ax.plot(frames, observed, linestyle="--", color="black", label="observed only")
+    for entry in methods:
+        curve = mean_curve(entry["scenes"], "iou_completed")
+        ax.plot(np.arange(1, len(curve) + 1), curve, marker="o", markersize=3,
+                color=colours[entry["method"]], label=f"{entry['method']} completed")
+    ax.set_xlabel("frames fused")
+    ax.set_ylabel("IoU with the true floor (near the path)")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=7)
+    ax.set_title(title)
+    return write_png(figure, path, dpi)
+
+
 # --- 9. multi-solution panel ----------------------------------------------------------------
 
 

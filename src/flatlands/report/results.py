@@ -5,6 +5,8 @@ A report input is any folder; :func:`discover` sorts what it finds:
 - an evaluation output (``per_observation.csv`` + ``summary.json`` + ``run.json``): one method row;
 - a sweep folder (``sweep.json``, with one evaluation output per value): one sweep table;
 - a multi-solution study (``multi_solution.json``): the study table and figure;
+- a fusion study along trajectories (``trajectory_study.json``, ``flatlands e2e
+  --trajectory``): its table and the IoU-against-frames curves;
 - any other folder: its subfolders are searched (so a ``flatlands benchmark`` output works);
   the evaluations found under one folder come in the paper's row order (the registry's).
 
@@ -29,6 +31,8 @@ from flatlands.evaluation.tables import summarize
 from flatlands.methods import method_classes
 
 STUDY_FILE = "multi_solution.json"
+TRAJECTORY_STUDY_FILE = "trajectory_study.json"
+"""What ``flatlands e2e --trajectory`` writes (read here; written by the workflow)."""
 
 _TEXT_COLUMNS = ("obs_id", "split", "source", "tier")
 _INT_COLUMNS = ("ood", "hard")
@@ -89,6 +93,7 @@ class Discovered:
     evaluations: list[EvaluationResult] = field(default_factory=list)
     sweeps: list[SweepResult] = field(default_factory=list)
     studies: list[Path] = field(default_factory=list)
+    trajectories: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _float(value: str) -> float:
@@ -199,6 +204,9 @@ def discover(inputs: list[str | Path], max_depth: int = 3) -> Discovered:
         if (folder / STUDY_FILE).is_file():
             found.studies.append(folder)
             return True
+        if (folder / TRAJECTORY_STUDY_FILE).is_file():
+            found.trajectories.append(_read_json(folder / TRAJECTORY_STUDY_FILE))
+            return True
         if _is_evaluation(folder):
             found.evaluations.append(load_evaluation(folder))
             return True
@@ -217,5 +225,6 @@ def discover(inputs: list[str | Path], max_depth: int = 3) -> Discovered:
         if not visit(path, 0):
             raise FlatLandsDataError(
                 path, "holds no evaluate output (per_observation.csv + summary.json), sweep "
-                "(sweep.json) or multi-solution study (multi_solution.json)")
+                "(sweep.json), multi-solution study (multi_solution.json) or trajectory "
+                "study (trajectory_study.json)")
     return found

@@ -37,6 +37,7 @@ from scipy import ndimage
 from flatlands.errors import FlatLandsDataError
 from flatlands.files import atomic_write_json, atomic_write_text
 from flatlands.grid import CELL_SIZE_M
+from flatlands.report.results import TRAJECTORY_STUDY_FILE
 
 ROBOT_RADIUS_M = 0.25
 """The robot's free space is the floor eroded by this."""
@@ -343,6 +344,6 @@ def run_trajectory_study(config: TrajectoryStudyConfig,
                         "means": method_means(rows)})
     bar.close()
     summary = {"config": asdict(config), "methods": entries}
-    atomic_write_json(out / "trajectory_study.json", summary)
+    atomic_write_json(out / TRAJECTORY_STUDY_FILE, summary)
     atomic_write_text(out / "trajectory_study.md", render_markdown(summary))
     return summary
