@@ -89,7 +89,8 @@ def test_complete_a_rendered_frame(tmp_path, capsys):
 
     names = {"observed_floor.png", "unobserved.png", "sample_0.png", "sample_1.png",
              "floor_probability.png", "variance.png", "overlay.png", "completion.yaml",
-             "completion.pgm", "summary.json"}
+             "completion.pgm", "completion_scale.png", "completion_scale.yaml",
+             "occupancy_grid.npz", "summary.json"}
     assert {path.name for path in out.iterdir()} == names
     frame = observe_frame(rgb, DEPTH, K, floor="geometric")
     observed = read_png(out / "observed_floor.png") > 127

@@ -36,8 +36,10 @@ def point_cell(forward_m: float, left_m: float) -> tuple[int, int]:
     return math.floor(192.5 - 25.6 * forward_m), math.floor(128.5 - 25.6 * left_m)
 
 
-def make_frame(observed_floor: np.ndarray, unobserved: np.ndarray) -> FrameObservation:
-    valid = np.ones((256, 256), dtype=bool)
+def make_frame(observed_floor: np.ndarray, unobserved: np.ndarray,
+               valid: np.ndarray | None = None) -> FrameObservation:
+    valid = np.ones((256, 256), dtype=bool) if valid is None else valid
+    unobserved = unobserved & valid
     mask = np.zeros((12, 16), dtype=bool)
     mask[8:] = True
     return FrameObservation(
@@ -100,8 +102,10 @@ def test_ros_map_origin_by_hand():
     assert ros_map_origin()[:2] == (-2.48046875, -4.98046875)
 
 
-def test_ros_map_puts_forward_left_where_map_server_looks(tmp_path, frame):
-    # one floor cell at 1.0 m forward, 0.5 m left; a second 2 m forward, 1 m right
+def test_ros_map_puts_forward_left_where_map_server_looks(tmp_path):
+    # nothing observed: the map is the completion; one floor cell at 1.0 m forward, 0.5 m
+    # left, a second 2 m forward, 1 m right
+    frame = make_frame(np.zeros((256, 256), dtype=bool), np.ones((256, 256), dtype=bool))
     floor = np.zeros((256, 256), dtype=bool)
     target = point_cell(1.0, 0.5)
     assert target == (166, 115)  # (192 - 25.6, 128 - 12.8) by the grid rule
@@ -162,7 +166,8 @@ def test_write_outputs_files_and_levels(tmp_path, frame):
     out = tmp_path / "out"
     names = {"observed_floor.png", "unobserved.png", "sample_0.png", "sample_1.png",
              "floor_probability.png", "variance.png", "overlay.png", "completion.yaml",
-             "completion.pgm", "summary.json"}
+             "completion.pgm", "completion_scale.png", "completion_scale.yaml",
+             "occupancy_grid.npz", "summary.json"}
     assert {path.name for path in out.iterdir()} == names
     assert not [path for path in tmp_path.iterdir() if path.name != "out"]  # no staging left
     assert np.array_equal(read_png(out / "observed_floor.png") > 127, frame.observed_floor)
@@ -206,3 +211,104 @@ def test_an_error_while_writing_leaves_nothing(tmp_path, frame, monkeypatch):
         write_outputs(tmp_path / "out", frame, completion, None, {})
     assert list(tmp_path.iterdir()) == []
 
+
+
+# ------------------------------------------------------------------ map_server, read back
+def read_map_server(yaml_path) -> tuple[np.ndarray, dict]:
+    """An independent reader written from the map_server documentation: occupancy
+    p = (255 - v) / 255 (negate 0; v / 255 with negate 1); trinary: p > occupied_thresh ->
+    100, p < free_thresh -> 0, else -1; scale: alpha below opaque -> -1, else the same
+    thresholds with round((p - free) / (occupied - free) * 100) between them (Nav2).
+    Returns the OccupancyGrid values as an image (row 0 = top) and the YAML."""
+    meta = yaml.safe_load(yaml_path.read_text())
+    with Image.open(yaml_path.parent / meta["image"]) as image:
+        pixels = np.array(image.convert("LA"), dtype=np.float64)
+    grey, alpha = pixels[..., 0], pixels[..., 1]
+    occupancy = grey / 255 if meta["negate"] else (255 - grey) / 255
+    free, occupied = meta["free_thresh"], meta["occupied_thresh"]
+    values = np.full(grey.shape, -1.0)
+    values[occupancy > occupied] = 100
+    values[occupancy < free] = 0
+    between = (occupancy >= free) & (occupancy <= occupied)
+    if meta["mode"] == "scale":
+        values[between] = np.round((occupancy[between] - free) / (occupied - free) * 100)
+        values[alpha < 255] = -1
+    return values.astype(np.int64), meta
+
+
+def test_maps_say_free_occupied_and_unknown_by_the_rule(tmp_path):
+    observed_floor = np.zeros((256, 256), dtype=bool)
+    observed_floor[180:190, 120:130] = True  # seen floor
+    unobserved = np.ones((256, 256), dtype=bool)
+    unobserved[175:195, 115:135] = False      # seen: floor inside, non-floor around it
+    valid = np.ones((256, 256), dtype=bool)
+    valid[:, 250:] = False                    # a range limit on the right edge
+    frame = make_frame(observed_floor, unobserved, valid)
+    probability = np.full((256, 256), 0.5, dtype=np.float32)   # unknown
+    probability[:50] = 0.9                                      # free
+    probability[50:100] = 0.1                                   # occupied
+    probability[100:120] = 0.85                                 # free by P, samples disagree
+    samples = np.zeros((2, 256, 256), dtype=bool)
+    samples[:, :50] = True
+    samples[0, 100:120] = True
+    samples[:, ~unobserved] = observed_floor[~unobserved]
+    completion = completion_from_samples(samples, np.where(unobserved, probability,
+                                                           observed_floor))
+    summary = write_outputs(tmp_path / "out", frame, completion, None, {})
+    out = tmp_path / "out"
+    trinary, meta = read_map_server(out / "completion.yaml")
+    canonical = np.rot90(trinary, k=1)  # back to row 0 = forward
+    inside = valid & unobserved
+    assert (canonical[:50][inside[:50]] == 0).all()             # free
+    assert (canonical[50:100][inside[50:100]] == 100).all()     # occupied
+    assert (canonical[100:120][inside[100:120]] == -1).all()    # the samples disagree
+    assert (canonical[120:175][inside[120:175]] == -1).all()    # P between thresholds
+    assert (canonical[observed_floor] == 0).all()
+    assert (canonical[~unobserved & ~observed_floor] == 100).all()
+    assert (canonical[:, 250:] == -1).all()                     # outside V
+    scale, scale_meta = read_map_server(out / "completion_scale.yaml")
+    assert scale_meta["mode"] == "scale"
+    scale = np.rot90(scale, k=1)
+    expected = np.round(100 * (1 - completion.floor_probability)).astype(np.int64)
+    assert np.array_equal(scale[valid], expected[valid])       # the probability itself
+    assert (scale[~valid] == -1).all()
+    grid = np.load(out / "occupancy_grid.npz")
+    assert grid["data"].dtype == np.int8 and list(grid["origin"][:2]) == meta["origin"][:2]
+    # nav_msgs rows run bottom-up: flip the image to compare
+    assert np.array_equal(grid["data"][::-1].astype(np.int64), np.rot90(
+        np.where(valid, expected, -1), k=-1))
+    assert "P(floor) >= 0.8" in summary["map_rule"]
+    assert (out / "completion.yaml").read_text().endswith("\n")
+
+
+def test_a_unet_map_is_unknown_where_its_sigmoid_is_unsure(tmp_path):
+    import torch
+
+    from flatlands.training.checkpoint import save_model
+    from flatlands.training.objectives.masked_bce import UNetObjective
+
+    torch.manual_seed(0)
+    objective = UNetObjective.from_saved(dict(base_channels=4, depth=2, norm_groups=2))
+    modules = objective.build_modules()
+    with torch.no_grad():  # a spread of sigmoid values around 0.5
+        for parameter in modules["generator"].parameters():
+            parameter.mul_(3.0)
+    folder = save_model(tmp_path / "unet" / "best", objective, modules, resolution=32)
+    method = create_method("unet", folder, device="cpu")
+    observed = np.zeros((256, 256), dtype=bool)
+    observed[180:190, 120:130] = True
+    unobserved = np.ones((256, 256), dtype=bool)
+    unobserved[175:195, 115:135] = False
+    frame = make_frame(observed, unobserved)
+    completion = complete_observation(frame, method, samples=1, seed=0)
+    p = completion.floor_probability
+    unsure = unobserved & (p > 0.2) & (p < 0.8)
+    assert unsure.any() and (unobserved & (p >= 0.8)).any() | (unobserved & (p <= 0.2)).any()
+    write_outputs(tmp_path / "out", frame, completion, None, {})
+    trinary, _ = read_map_server(tmp_path / "out" / "completion.yaml")
+    canonical = np.rot90(trinary, k=1)
+    assert (canonical[unsure] == -1).all()
+    assert (canonical[unobserved & (p >= 0.8)] == 0).all()
+    # floor_probability.png shows the same probabilities
+    shown = read_png(tmp_path / "out" / "floor_probability.png").astype(np.float64) / 255
+    assert np.abs(shown - p).max() <= 0.5 / 255 + 1e-6

@@ -204,3 +204,43 @@ def test_register_method_rejects_unnamed_and_duplicate_names():
         register_method(Duplicate)
     assert method_classes()["all_floor"] is AllFloor
     assert register_method(AllFloor) is AllFloor  # re-registering the same class is a no-op
+
+
+def test_a_continuous_prediction_is_its_own_probability_and_samples_give_their_mean():
+    from flatlands.methods.base import CompletionMethod
+
+    class Ramp(CompletionMethod):
+        """A deterministic method whose probability rises along the columns (at 64 x 64)."""
+
+        name = "test_ramp"
+
+        def predict(self, observed_floor, unobserved, samples, seeds):
+            ramp = np.broadcast_to(np.linspace(0, 1, 64, dtype=np.float32), (64, 64))
+            return np.broadcast_to(ramp, (len(observed_floor), 1, 64, 64)).copy()
+
+    class Coins(CompletionMethod):
+        """Sample k says floor on U where k is even."""
+
+        name = "test_coins"
+
+        def predict(self, observed_floor, unobserved, samples, seeds):
+            out = np.zeros((len(observed_floor), samples, 256, 256), dtype=bool)
+            out[:, ::2] = True
+            return out
+
+    unobserved = np.zeros((1, 256, 256), dtype=bool)
+    unobserved[0, :128] = True
+    observed_floor = np.zeros((1, 256, 256), dtype=bool)
+    observed_floor[0, 200:, :50] = True
+    completions, probability = Ramp().complete_with_probability(observed_floor, unobserved, 3)
+    assert completions.shape == (1, 3, 256, 256) and probability.shape == (1, 256, 256)
+    # on U: the ramp, upsampled 4x (column c has the value of pooled column c // 4)
+    np.testing.assert_allclose(probability[0, 0, 8], 2 / 63, rtol=1e-6)
+    np.testing.assert_allclose(probability[0, 5, 255], 1.0)
+    # outside U: the evidence, certain
+    assert probability[0, 210, 10] == 1.0 and probability[0, 210, 100] == 0.0
+    # the completions threshold the same map at 0.5
+    assert np.array_equal(completions[0, 0], (probability[0] >= 0.5) | observed_floor[0])
+    completions, probability = Coins().complete_with_probability(observed_floor, unobserved, 4)
+    assert np.allclose(probability[0, :128], 0.5) and probability[0, 210, 10] == 1.0
+    assert np.array_equal(probability, completions.mean(axis=1))

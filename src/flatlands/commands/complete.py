@@ -7,6 +7,7 @@ import argparse
 import dataclasses
 
 from flatlands.commands._common import (
+    NON_NEGATIVE_REAL,
     POSITIVE_REAL,
     REAL,
     add_method_arguments,
@@ -23,8 +24,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "Depth Pro) into the FlatLands evidence maps, draw K completions with a method, and "
         "write OUT/: observed_floor.png, unobserved.png, sample_<k>.png, "
         "floor_probability.png, variance.png, overlay.png, completion.yaml + .pgm (ROS "
-        "map_server: camera at the origin, x forward, y left) and summary.json. IMAGE may be "
-        "a folder: each image goes to OUT/<stem>/ and OUT/frames.json lists every frame.",
+        "map_server, trinary: camera at the origin, x forward, y left), completion_scale.png "
+        "+ .yaml (mode scale: the floor probability), occupancy_grid.npz and summary.json. "
+        "IMAGE may be a folder: each image goes to OUT/<stem>/ and OUT/frames.json lists "
+        "every frame.",
     )
     parser.add_argument("image", metavar="IMAGE", help="RGB image, or a folder of images")
     parser.add_argument("--depth", default=None, metavar="FILE",
@@ -56,6 +59,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--range", type=POSITIVE_REAL, default=None, metavar="M", dest="range_m",
                         help="valid region V: the disc of this radius (metres) around the "
                         "camera (default: the whole 10 m map)")
+    parser.add_argument("--free-threshold", type=NON_NEGATIVE_REAL, default=0.8, metavar="P",
+                        help="completion.pgm: a completed cell is free from this floor "
+                        "probability on, and with K > 1 only where every sample says floor "
+                        "(default: 0.8)")
+    parser.add_argument("--occupied-threshold", type=NON_NEGATIVE_REAL, default=0.2,
+                        metavar="P", help="completion.pgm: a completed cell is occupied up to "
+                        "this floor probability; between the two it is unknown (default: 0.2)")
     add_outlier_argument(parser)
     parser.add_argument("--device", default=None,
                         help="cpu, cuda, cuda:1 for the models (default: CUDA if available)")

@@ -5,13 +5,17 @@
 
 - ``observed_floor.png``, ``unobserved.png``: F_obs and U (0 / 255);
 - ``sample_<k>.png``, ``k = 0 .. K-1``: the K clamped completions (0 / 255);
-- ``floor_probability.png``: the fraction p of samples saying floor, ``round(255 p)``;
+- ``floor_probability.png``: the floor probability p, ``round(255 p)``: the fraction of the
+  samples saying floor, or a deterministic learned method's own probability (its sigmoid);
 - ``variance.png``: the per-cell variance ``p (1 - p)``, ``round(255 v / 0.25)``;
 - ``overlay.png``: for people: the image with the floor mask tinted, and the BEV (needs
   matplotlib, the ``report`` extra; without it the file is left out and the summary says
   so);
-- ``completion.yaml`` + ``completion.pgm``: the ROS ``map_server`` map of
-  ``p >= 0.5`` (:mod:`flatlands.frontend.rosmap_writer`);
+- ``completion.yaml`` + ``completion.pgm``: the ROS ``map_server`` trinary map (observed
+  cells as seen; a completed cell free where p >= the free threshold and the samples agree,
+  occupied where p <= the occupied threshold, else unknown), ``completion_scale.png`` +
+  ``.yaml`` (``mode: scale``: the probability itself) and ``occupancy_grid.npz``
+  (nav_msgs/OccupancyGrid values) (:mod:`flatlands.frontend.rosmap_writer`);
 - ``summary.json``: the run's settings and the frame's facts.
 
 The folder is written under a hidden staging name next to ``OUT`` and renamed into place
@@ -32,8 +36,22 @@ from PIL import Image
 from flatlands.errors import FlatLandsDataError
 from flatlands.files import folder_writer
 from flatlands.frontend.pipeline import FrameObservation
-from flatlands.frontend.rosmap_writer import write_ros_map
+from flatlands.frontend.rosmap_writer import (
+    DEFAULT_FREE_THRESHOLD,
+    DEFAULT_OCCUPIED_THRESHOLD,
+    trinary_levels,
+    write_ros_map,
+)
 from flatlands.grid import CAMERA_CELL, GRID_SIZE
+
+MAP_RULE = ("completion.pgm (trinary): observed floor free, observed non-floor occupied; a "
+            "completed cell free where P(floor) >= {free:g} and every sample says floor, "
+            "occupied where P(floor) <= {occupied:g}, unknown otherwise and outside V; P is "
+            "the mean of the samples or a deterministic learned method's own probability. "
+            "completion_scale.png (mode scale): grey 255 P, alpha 0 where unknown. "
+            "occupancy_grid.npz: nav_msgs/OccupancyGrid values, round(100 (1 - P)), -1 "
+            "unknown.")
+"""The maps' rule, recorded in ``summary.json``."""
 
 MAX_VARIANCE: float = 0.25
 """Largest per-cell variance ``p (1 - p)`` (at p = 0.5): drawn as 255."""
@@ -45,7 +63,8 @@ class Completion:
 
     Attributes:
         samples: bool ``(K, 256, 256)``, clamped (equal to F_obs outside U).
-        floor_probability: float32 ``(256, 256)``, mean of the samples.
+        floor_probability: float32 ``(256, 256)``: the mean of the samples, or a
+            deterministic learned method's own probability.
         variance: float32 ``(256, 256)``, ``p (1 - p)`` in ``[0, 0.25]``.
     """
 
@@ -53,14 +72,23 @@ class Completion:
     floor_probability: np.ndarray
     variance: np.ndarray
 
+    @property
+    def samples_agree(self) -> np.ndarray | None:
+        """bool ``(256, 256)``: every sample says floor (None for one sample)."""
+        return self.samples.all(axis=0) if len(self.samples) > 1 else None
 
-def completion_from_samples(samples: np.ndarray) -> Completion:
-    """:class:`Completion` of bool ``(K, 256, 256)`` samples."""
+
+def completion_from_samples(samples: np.ndarray, probability: np.ndarray | None = None
+                            ) -> Completion:
+    """:class:`Completion` of bool ``(K, 256, 256)`` samples; ``probability`` (float
+    ``(256, 256)``) defaults to their mean."""
     samples = np.asarray(samples, dtype=bool)
     if samples.ndim != 3 or samples.shape[1:] != (GRID_SIZE, GRID_SIZE) or len(samples) < 1:
         raise ValueError(f"samples must have shape (K, {GRID_SIZE}, {GRID_SIZE}) with K >= 1, "
                          f"got {samples.shape}")
-    probability = samples.mean(axis=0, dtype=np.float64).astype(np.float32)
+    if probability is None:
+        probability = samples.mean(axis=0, dtype=np.float64)
+    probability = np.asarray(probability, dtype=np.float32)
     return Completion(samples=samples, floor_probability=probability,
                       variance=(probability * (1.0 - probability)).astype(np.float32))
 
@@ -75,9 +103,9 @@ def complete_observation(frame: FrameObservation, method: Any, samples: int, see
         samples: K >= 1.
         seed: the observation's seed, passed to the method as is.
     """
-    result = method.complete(frame.observed_floor[None], frame.unobserved[None],
-                             samples=samples, seed=[int(seed)])
-    return completion_from_samples(result[0])
+    result, probability = method.complete_with_probability(
+        frame.observed_floor[None], frame.unobserved[None], samples=samples, seed=[int(seed)])
+    return completion_from_samples(result[0], probability[0])
 
 
 def _binary_png(mask: np.ndarray) -> Image.Image:
@@ -148,6 +176,8 @@ def write_outputs(
     rgb: np.ndarray | None,
     summary: dict[str, Any],
     overwrite: bool = False,
+    free_threshold: float = DEFAULT_FREE_THRESHOLD,
+    occupied_threshold: float = DEFAULT_OCCUPIED_THRESHOLD,
 ) -> dict[str, Any]:
     """Write one frame's output folder (module doc), all or nothing.
 
@@ -159,6 +189,7 @@ def write_outputs(
         summary: JSON-ready facts for ``summary.json``; its ``timings`` gain ``writing``
             (seconds spent writing the other files) and a ``files`` list is added.
         overwrite: replace an existing ``out``.
+        free_threshold, occupied_threshold: the trinary map's thresholds on P(floor).
 
     Returns:
         The summary as written.
@@ -182,7 +213,12 @@ def write_outputs(
         except ImportError:
             # the overlay is for people; the maps do not depend on the optional extra
             summary["overlay"] = "not written: matplotlib is not installed (flatlands[report])"
-        write_ros_map(staging, completion.floor_probability >= 0.5, name="completion")
+        levels = trinary_levels(frame.observed_floor, frame.unobserved, frame.valid,
+                                completion.floor_probability, completion.samples_agree,
+                                free_threshold, occupied_threshold)
+        write_ros_map(staging, levels, name="completion",
+                      probability=completion.floor_probability, known=frame.valid)
+        summary["map_rule"] = MAP_RULE.format(free=free_threshold, occupied=occupied_threshold)
         summary["timings"] = {**summary.get("timings", {}),
                               "writing": time.perf_counter() - start}
         summary["files"] = sorted([path.name for path in staging.iterdir()] + ["summary.json"])

@@ -86,6 +86,26 @@ class CompletionMethod(ABC):
         Returns:
             bool ``(N, K, H, W)``; equal to the evidence outside U.
         """
+        return self.complete_with_probability(observed_floor, unobserved, samples, seed)[0]
+
+    def complete_with_probability(
+        self,
+        observed_floor: np.ndarray,
+        unobserved: np.ndarray,
+        samples: int = 1,
+        seed: int | Sequence[int] | np.ndarray = 0,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """K clamped completions and the floor probability they carry.
+
+        The probability is the mean of the K completions, except for a method whose
+        prediction is one continuous map (a deterministic learned method: its sigmoid
+        before the 0.5 threshold), which gives that map itself; observed cells take the
+        evidence (1 on F_obs, 0 elsewhere outside U). A naive rule is as certain as it is.
+
+        Returns:
+            ``(completions, probability)``: bool ``(N, K, H, W)`` as :meth:`complete`, and
+            float32 ``(N, H, W)`` in [0, 1].
+        """
         observed_floor = np.asarray(observed_floor, dtype=bool)
         unobserved = np.asarray(unobserved, dtype=bool)
         if observed_floor.ndim != 3 or observed_floor.shape != unobserved.shape:
@@ -113,9 +133,17 @@ class CompletionMethod(ABC):
                     f"divide the evidence size {(height, width)}"
                 )
             prediction = upsample_nearest(prediction, factor)
+        continuous = prediction.shape[1] == 1 and prediction.dtype != np.bool_
+        single = prediction[:, 0].astype(np.float32) if continuous else None
         if prediction.shape[1] != samples:
             prediction = np.broadcast_to(prediction, (count, samples, height, width))
-        return assemble_completion(observed_floor, unobserved, prediction)
+        completions = assemble_completion(observed_floor, unobserved, prediction)
+        if single is not None:
+            probability = np.where(unobserved, np.clip(single, 0.0, 1.0),
+                                   observed_floor.astype(np.float32))
+        else:
+            probability = completions.mean(axis=1, dtype=np.float64)
+        return completions, probability.astype(np.float32)
 
     @abstractmethod
     def predict(

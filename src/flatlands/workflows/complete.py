@@ -51,6 +51,8 @@ class CompleteTask:
         steps, guidance, temperature: sampler settings (None: the method's defaults).
         runtime: a learned method's network runtime, ``torch`` or ``onnx`` (None: torch).
         solver: a sampler's ODE solver (None: the method's default).
+        free_threshold, occupied_threshold: the trinary map's thresholds on P(floor)
+            (:func:`flatlands.frontend.rosmap_writer.trinary_levels`).
         depth: metric depth file (a folder in batch mode); None: Depth Pro estimates it.
         depth_scale: stored depth units per metre (16-bit PNG depth).
         intrinsics: pinhole ``(fx, fy, cx, cy)`` in pixels.
@@ -75,6 +77,8 @@ class CompleteTask:
     temperature: float | None = None
     runtime: str | None = None
     solver: str | None = None
+    free_threshold: float = 0.8
+    occupied_threshold: float = 0.2
     depth: str | None = None
     depth_scale: float | None = None
     intrinsics: tuple[float, float, float, float] | None = None
@@ -169,6 +173,10 @@ def _check_arguments(task: CompleteTask, floor: str) -> None:
                                                   f"{task.depth_scale}")
     if task.range_m is not None and not (math.isfinite(task.range_m) and task.range_m > 0):
         raise FlatLandsDataError("--range", f"must be a number > 0, got {task.range_m}")
+    if not 0.0 <= task.occupied_threshold < task.free_threshold <= 1.0:
+        raise FlatLandsDataError("--free-threshold", "need 0 <= --occupied-threshold < "
+                                 f"--free-threshold <= 1, got {task.occupied_threshold} and "
+                                 f"{task.free_threshold}")
     if task.depth is None and task.depth_model is None:
         raise FlatLandsDataError(task.image, "no --depth given: needs --depth-model DIR "
                                              "(Depth Pro) to estimate it")
@@ -306,7 +314,9 @@ def _process(context: Context, image: Path, depth_path: Path | None, out: Path,
     summary = _summary(context, image, depth_path, frame, intrinsics is not None, frame_seed,
                        timings)
     return write_outputs(out, frame, completion, rgb, summary,
-                         overwrite=context.task.overwrite)
+                         overwrite=context.task.overwrite,
+                         free_threshold=context.task.free_threshold,
+                         occupied_threshold=context.task.occupied_threshold)
 
 
 # ------------------------------------------------------------------ modes
