@@ -90,15 +90,18 @@ def _model(name: str, scratch: Path) -> Model:
 
 
 def _milliseconds(method, observed_floor: np.ndarray, unobserved: np.ndarray,
-                  samples: int) -> float:
-    """Median ms of ``complete`` on one observation at a time (after one warm-up)."""
+                  samples: int, budget_s: float) -> float:
+    """Median ms of ``complete`` on one observation at a time (after one warm-up), over the
+    observations or as many as fit in ``budget_s`` seconds (at least one)."""
     method.complete(observed_floor[:1], unobserved[:1], samples, seed=0)
-    times = []
+    times: list[float] = []
     for index in range(len(observed_floor)):
         started = time.perf_counter()
         method.complete(observed_floor[index:index + 1], unobserved[index:index + 1], samples,
                         seed=index)
         times.append(time.perf_counter() - started)
+        if sum(times) > budget_s:
+            break
     return 1e3 * statistics.median(times)
 
 
@@ -171,7 +174,8 @@ def bench_methods(args: argparse.Namespace) -> list[dict]:
                         method = create_method(name, model.checkpoint, conditioning="open",
                                                **options)
                         nfe = _nfe(method)
-                        ms = _milliseconds(method, observed_floor, unobserved, samples)
+                        ms = _milliseconds(method, observed_floor, unobserved, samples,
+                                           args.budget_s)
                         cells.append(f"{ms:.0f}")
             torch.set_num_threads(max(args.threads))
             mes, best = _quality(name, model, args, scratch_path / "evals")
@@ -229,6 +233,8 @@ def main() -> None:
     parser.add_argument("--runtimes", nargs="+", default=["torch", "onnx"],
                         choices=["torch", "onnx"])
     parser.add_argument("--repeats", type=int, default=5, help="front end: runs per figure")
+    parser.add_argument("--budget-s", type=float, default=15.0,
+                        help="time at most this many seconds per cell (at least one call)")
     parser.add_argument("--skip-frontend", action="store_true")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = parser.parse_args()
