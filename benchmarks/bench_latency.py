@@ -20,7 +20,8 @@ conditioning; a method with none uses a freshly initialised ``cpu``-preset model
 Run::
 
     python benchmarks/bench_latency.py --data store_proc --every 64 \\
-        [--methods fm_residual unet] [--threads 1 2] [--runtimes torch onnx]
+        [--methods fm_residual unet] [--threads 1 2] [--runtimes torch onnx] \\
+        [--variant fm_residual:euler:1 --variant fm_residual:heun:2]
 """
 
 from __future__ import annotations
@@ -132,15 +133,17 @@ def _evidence(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, str]:
     return observed_floor, unobserved, f"{len(chosen)} observations of {args.data}"
 
 
-def _quality(name: str, model: Model, args: argparse.Namespace, out: Path) -> tuple[str, str]:
+def _quality(name: str, model: Model, args: argparse.Namespace, out: Path,
+             sampler: dict | None = None) -> tuple[str, str]:
     """MES and best-of-4 IoU of ``flatlands evaluate`` on the timed observations."""
     if args.data is None or not model.trained:
         return "–", "–"
     from flatlands.evaluation.runner import evaluate
     from flatlands.evaluation.sources import method_source
 
-    source = method_source(name, model.checkpoint, 4, 0, "open")
-    summary = evaluate(args.data, source, out / name, split=args.split, every=args.every,
+    source = method_source(name, model.checkpoint, 4, 0, "open", **(sampler or {}))
+    tag = name + "".join(f"-{value}" for value in (sampler or {}).values())
+    summary = evaluate(args.data, source, out / tag, split=args.split, every=args.every,
                        limit=args.observations, progress=False)
     group = "ID" if summary["n_id"] else "OOD"
     best = summary["fidelity"][group]["iou"][0]
@@ -159,7 +162,10 @@ def bench_methods(args: argparse.Namespace) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
         scratch_path = Path(scratch)
-        for name in args.methods:
+        rows_to_time = [(name, {}) for name in args.methods] + [
+            (name, {"solver": solver, "steps": int(steps)})
+            for name, solver, steps in (text.split(":") for text in args.variant)]
+        for name, sampler in rows_to_time:
             model = _model(name, scratch_path)
             learned = method_classes()[name].needs_checkpoint
             cells, nfe = [], 0
@@ -170,7 +176,8 @@ def bench_methods(args: argparse.Namespace) -> list[dict]:
                             cells.append("–")
                             continue
                         torch.set_num_threads(threads)
-                        options = {"device": "cpu", "runtime": runtime} if learned else {}
+                        options = ({"device": "cpu", "runtime": runtime, **sampler} if learned
+                                   else {})
                         method = create_method(name, model.checkpoint, conditioning="open",
                                                **options)
                         nfe = _nfe(method)
@@ -178,11 +185,12 @@ def bench_methods(args: argparse.Namespace) -> list[dict]:
                                            args.budget_s)
                         cells.append(f"{ms:.0f}")
             torch.set_num_threads(max(args.threads))
-            mes, best = _quality(name, model, args, scratch_path / "evals")
-            paper = PAPER_A100_MS.get(name)
-            print(f"| {name} | {model.label} | {nfe} | " + " | ".join(cells)
+            mes, best = _quality(name, model, args, scratch_path / "evals", sampler)
+            paper = None if sampler else PAPER_A100_MS.get(name)
+            label = name + (f" [{sampler['solver']} {sampler['steps']}]" if sampler else "")
+            print(f"| {label} | {model.label} | {nfe} | " + " | ".join(cells)
                   + f" | {mes} | {best} | {'–' if paper is None else paper} |", flush=True)
-            rows.append({"method": name, "model": model.label, "nfe": nfe,
+            rows.append({"method": label, "model": model.label, "nfe": nfe,
                          **dict(zip(columns, cells, strict=True)), "mes": mes,
                          "best_of_4_iou": best, "paper_a100_ms": paper})
     return rows
@@ -233,6 +241,9 @@ def main() -> None:
     parser.add_argument("--runtimes", nargs="+", default=["torch", "onnx"],
                         choices=["torch", "onnx"])
     parser.add_argument("--repeats", type=int, default=5, help="front end: runs per figure")
+    parser.add_argument("--variant", action="append", default=[], metavar="NAME:SOLVER:STEPS",
+                        help="also time a sampler at other settings, e.g. fm_residual:euler:1 "
+                        "(repeatable)")
     parser.add_argument("--budget-s", type=float, default=15.0,
                         help="time at most this many seconds per cell (at least one call)")
     parser.add_argument("--skip-frontend", action="store_true")
