@@ -29,6 +29,7 @@ from tqdm import tqdm
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.scoring import (
     ATTRIBUTE_COLUMNS,
+    CALIBRATION_COLUMNS,
     METRIC_COLUMNS,
     PATH_COLUMNS,
     score_batch,
@@ -96,7 +97,8 @@ def _check_run(out: Path, settings: dict[str, Any], overwrite: bool) -> None:
 
 def _csv_text(records: Sequence[dict[str, Any]], samples: int) -> str:
     paths = list(PATH_COLUMNS) if PATH_COLUMNS[0] in records[0] else []
-    columns = [*ATTRIBUTE_COLUMNS, *METRIC_COLUMNS, *paths,
+    calibration = [c for c in CALIBRATION_COLUMNS if c in records[0]]
+    columns = [*ATTRIBUTE_COLUMNS, *METRIC_COLUMNS, *calibration, *paths,
                *[f"best_of_{k + 1}" for k in range(samples)]]
     rows = ({**record, **{f"best_of_{k + 1}": v for k, v in enumerate(record["best_of_k"])}}
             for record in records)
@@ -253,8 +255,14 @@ def _score(observations: Any, indices: Sequence[int], source: SampleSource, out:
                     if not skip_invalid:
                         raise
                     batch_skipped.append(str(error))
-            samples = source(batch) if batch else None
-            batch_records = score_batch(batch, samples, paths) if batch else []
+            probability = None
+            if not batch:
+                samples = None
+            elif hasattr(source, "samples_and_probability"):
+                samples, probability = source.samples_and_probability(batch)
+            else:
+                samples = source(batch)
+            batch_records = score_batch(batch, samples, paths, probability) if batch else []
             for i, obs in enumerate(batch):
                 if start + i < gallery:  # skipped invalid ones only shift the gallery
                     write_prediction(out / GALLERY_DIR, obs.obs_id, samples[i])

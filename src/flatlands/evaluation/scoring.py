@@ -29,6 +29,14 @@ METRIC_COLUMNS: tuple[str, ...] = (
 """Per-observation metrics: ``umr/iou/f1`` of the first sample, ``*_best`` of the
 best-IoU sample (oracle best-of-K), the stochastic metrics, and the boundary study."""
 
+CALIBRATION_COLUMNS: tuple[str, ...] = ("free_precision", "free_recall")
+"""The planner's view of a map: of the cells of M_eval marked free (P(floor) >=
+:data:`FREE_THRESHOLD` and, for K > 1, every sample floor) the share truly floor, and of
+the truly free cells the share marked free."""
+
+FREE_THRESHOLD: float = 0.8
+"""The free threshold of the calibration columns (``flatlands complete``'s default)."""
+
 PATH_COLUMNS: tuple[str, ...] = ("path_goals", "path_found", "path_feasible",
                                  "path_length_ratio")
 """Path feasibility of the first sample (:func:`path_records`), when asked for."""
@@ -70,8 +78,35 @@ def stack_evidence(observations: Sequence[Observation]) -> dict[str, np.ndarray]
     }
 
 
+def free_calibration(samples: np.ndarray, probability: np.ndarray | None, floor: np.ndarray,
+                     region: np.ndarray, threshold: float = FREE_THRESHOLD
+                     ) -> dict[str, np.ndarray]:
+    """Per-observation ``free_precision`` and ``free_recall`` (:data:`CALIBRATION_COLUMNS`)
+    on ``region``: float64 ``(N,)`` each, NaN where no cell is marked free (precision) or no
+    cell is truly free (recall).
+
+    Args:
+        samples: bool ``(N, K, H, W)``; probability: float ``(N, H, W)`` P(floor), or None
+            for the samples' mean.
+    """
+    p = samples.mean(axis=1) if probability is None else np.asarray(probability)
+    marked = p >= threshold
+    if samples.shape[1] > 1:
+        marked &= samples.all(axis=1)
+    marked &= region
+    truly = floor & region
+    correct = (marked & truly).sum(axis=(1, 2)).astype(np.float64)
+    marked_count = marked.sum(axis=(1, 2)).astype(np.float64)
+    truly_count = truly.sum(axis=(1, 2)).astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        precision = np.where(marked_count > 0, correct / marked_count, np.nan)
+        recall = np.where(truly_count > 0, correct / truly_count, np.nan)
+    return {"free_precision": precision, "free_recall": recall}
+
+
 def score_batch(
-    observations: Sequence[Observation], samples: np.ndarray, paths: int = 0
+    observations: Sequence[Observation], samples: np.ndarray, paths: int = 0,
+    probability: np.ndarray | None = None,
 ) -> list[dict[str, Any]]:
     """Score K completions per observation.
 
@@ -79,11 +114,13 @@ def score_batch(
         observations: N observations (canonical grid).
         samples: bool ``(N, K, H, W)`` clamped completions, in the observations' order.
         paths: path-feasibility goals per observation (0: none; :func:`path_records`).
+        probability: float ``(N, H, W)`` the method's floor probability (None: the samples'
+            mean), for :data:`CALIBRATION_COLUMNS`.
 
     Returns:
-        N records (dicts) with :data:`ATTRIBUTE_COLUMNS`, :data:`METRIC_COLUMNS` (and
-        :data:`PATH_COLUMNS` when ``paths``) and ``best_of_k`` (list of K floats: best-of-k
-        IoU over the first k samples).
+        N records (dicts) with :data:`ATTRIBUTE_COLUMNS`, :data:`METRIC_COLUMNS`,
+        :data:`CALIBRATION_COLUMNS` (and :data:`PATH_COLUMNS` when ``paths``) and
+        ``best_of_k`` (list of K floats: best-of-k IoU over the first k samples).
     """
     maps = stack_evidence(observations)
     region = maps["unobserved"] & maps["valid"]
@@ -106,6 +143,7 @@ def score_batch(
         "f1_best": spread["f1_best"], "iou_mean": spread["iou_mean"],
         "mes": spread["mes"], "var": spread["var"],
         "var_interior": boundary["var_interior"], "var_boundary": boundary["var_boundary"],
+        **free_calibration(samples, probability, maps["floor"], region),
     }
     records = []
     for i, obs in enumerate(observations):

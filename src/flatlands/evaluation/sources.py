@@ -62,12 +62,22 @@ class MethodSamples:
 
     def __call__(self, observations: Sequence[Observation]) -> np.ndarray:
         """bool ``(N, K, H, W)`` completions, clamped to the evidence the method was given."""
+        return self.samples_and_probability(observations)[0]
+
+    def samples_and_probability(self, observations: Sequence[Observation]
+                                ) -> tuple[np.ndarray, np.ndarray]:
+        """The completions and the floor probability they carry, float32 ``(N, H, W)``
+        (:meth:`~flatlands.methods.CompletionMethod.complete_with_probability`)."""
         observed_floor = np.stack([obs.observed_floor for obs in observations])
         unobserved = model_unobserved(np.stack([obs.unobserved for obs in observations]),
                                       np.stack([obs.valid for obs in observations]),
                                       self.conditioning)
         seeds = [observation_seed(self.seed, obs.obs_id) for obs in observations]
-        return self.method.complete(observed_floor, unobserved, self.samples, seeds)
+        if not hasattr(self.method, "complete_with_probability"):  # a duck-typed method
+            samples = self.method.complete(observed_floor, unobserved, self.samples, seeds)
+            return samples, samples.mean(axis=1, dtype=np.float64).astype(np.float32)
+        return self.method.complete_with_probability(observed_floor, unobserved, self.samples,
+                                                     seeds)
 
 
 class PredictionSamples:

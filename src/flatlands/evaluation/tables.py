@@ -98,6 +98,9 @@ def summarize(records: Sequence[Record], method: str, samples: int) -> dict[str,
             "var_interior": _stat(records, "var_interior"),
             "var_boundary": _stat(records, "var_boundary"),
         },
+        **({"calibration": {column: _stat(records, column) for column in
+                            ("free_precision", "free_recall")}}
+           if records and "free_precision" in records[0] else {}),
         **({"paths": {column: _stat(records, column) for column in
                       ("path_goals", "path_found", "path_feasible", "path_length_ratio")}}
            if records and "path_feasible" in records[0] else {}),
@@ -226,6 +229,17 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
         ratio = edge[0] / interior[0] if interior[0] > 0 else float("nan")
         return [_sci(interior), _sci(edge), "–" if not np.isfinite(ratio) else f"{ratio:.1f}×"]
 
+    if all("calibration" in s for s in summaries):
+        section(
+            "Free-space calibration",
+            "On M_eval: of the cells marked free (P(floor) >= 0.8 and, K > 1, every sample "
+            "floor; P the samples' mean or a deterministic model's own probability) the "
+            "share truly floor (precision: the planner's safety), and of the truly free "
+            "cells the share marked free (recall: its reach). Mean ± std over observations.",
+            ["Method", "K", "free precision ↑", "free recall ↑"],
+            _rows(summaries, lambda s: [format_stat(s["calibration"][m]) for m in (
+                "free_precision", "free_recall")]),
+        )
     if all("paths" in s for s in summaries):
         section(
             "Path feasibility",
