@@ -178,3 +178,14 @@ def test_a_bag_fuses_like_its_files_and_its_map_bag_matches_the_map(sequence, tm
     meta = yaml.safe_load((out / "map.yaml").read_text())
     assert (last.info.origin.position.x, last.info.origin.position.y) == pytest.approx(
         tuple(meta["origin"][:2]))
+
+
+def test_the_fused_map_rule_keeps_unsure_completions_unknown():
+    from flatlands.workflows.fuse import trinary_map
+
+    probability = np.array([[0.6, 0.4, 0.9, 0.5, 0.1, np.nan]])
+    observed = np.array([[True, True, False, False, False, False]])
+    # observed: by the log-odds' sign; completed: by the thresholds; nothing: unknown
+    assert trinary_map(probability, observed).tolist() == [[254, 0, 254, 205, 0, 205]]
+    assert trinary_map(probability, observed, 0.5, 0.4).tolist() == [[254, 0, 254, 254, 0,
+                                                                      205]]

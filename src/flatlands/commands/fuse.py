@@ -7,6 +7,7 @@ import argparse
 import dataclasses
 
 from flatlands.commands._common import (
+    NON_NEGATIVE_REAL,
     POSITIVE_INT,
     POSITIVE_REAL,
     REAL,
@@ -74,6 +75,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--every", type=POSITIVE_INT, default=DEFAULT_EVERY, metavar="N",
                         help=f"complete every N fused frames and after the last (default: "
                         f"{DEFAULT_EVERY})")
+    parser.add_argument("--free-threshold", type=NON_NEGATIVE_REAL, default=0.8, metavar="P",
+                        help="map.pgm: a completed cell is free from this floor probability "
+                        "on (default: 0.8)")
+    parser.add_argument("--occupied-threshold", type=NON_NEGATIVE_REAL, default=0.2,
+                        metavar="P", help="map.pgm: a completed cell is occupied up to this "
+                        "floor probability, unknown between (default: 0.2)")
     parser.add_argument("--out", required=True, metavar="OUT", help="output folder")
     add_outlier_argument(parser)
     parser.add_argument("--device", default=None,

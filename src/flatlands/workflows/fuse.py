@@ -80,6 +80,8 @@ class FuseTask:
     temperature: float | None = None
     solver: str | None = None
     every: int = DEFAULT_EVERY
+    free_threshold: float = 0.8
+    occupied_threshold: float = 0.2
     floor: str | None = None
     depth_model: str | None = None
     seg_model: str | None = None
@@ -297,14 +299,15 @@ class Fusion:
 
     def complete(self, seed: int) -> dict[str, Any]:
         """Complete the window at the latest pose and write it back: P(floor) is the mean of
-        the K completions, the variance theirs."""
+        the K completions (a deterministic learned method's own probability), the variance
+        ``P (1 - P)``."""
         pose = self.path[-1]
         observed_floor, unobserved = self.grid.window(pose)
         start = time.perf_counter()
-        samples = self.context.method.complete(observed_floor[None], unobserved[None],
-                                               self.context.task.samples, seed=[seed])[0]
+        _, probability = self.context.method.complete_with_probability(
+            observed_floor[None], unobserved[None], self.context.task.samples, seed=[seed])
         seconds = time.perf_counter() - start
-        probability = samples.mean(axis=0, dtype=np.float64)
+        probability = probability[0].astype(np.float64)
         written = self.grid.write_completion(probability, pose,
                                              probability * (1 - probability))
         self.completions += 1
@@ -327,13 +330,22 @@ def map_origin_m(origin: tuple[float, float], height: int) -> tuple[float, float
     return -(origin[1] + 0.5) * CELL_SIZE_M, (origin[0] - height + 0.5) * CELL_SIZE_M
 
 
-def trinary_map(probability: np.ndarray) -> np.ndarray:
-    """uint8 ``map_server`` levels of a fused floor probability (NaN = unknown): free where
-    P >= 0.5, occupied below, unknown where NaN."""
+def trinary_map(probability: np.ndarray, observed: np.ndarray | None = None,
+                free_threshold: float = 0.8, occupied_threshold: float = 0.2) -> np.ndarray:
+    """uint8 ``map_server`` levels of a fused floor probability (NaN = unknown), by the rule
+    of ``flatlands complete``: an observed cell is free where its P >= 0.5 (its log-odds
+    favour floor) and occupied below; a completed cell is free where P >= ``free_threshold``
+    (for K <= 4 samples at 0.8: where every sample says floor), occupied where P <=
+    ``occupied_threshold``, unknown between; cells neither observed nor completed are
+    unknown. ``observed`` None treats every known cell as observed."""
     levels = np.full(probability.shape, UNKNOWN_LEVEL, dtype=np.uint8)
     known = ~np.isnan(probability)
-    levels[known & (probability >= 0.5)] = FREE_LEVEL
-    levels[known & (probability < 0.5)] = OCCUPIED_LEVEL
+    seen = known if observed is None else known & observed
+    completed = known & ~seen
+    levels[seen & (probability >= 0.5)] = FREE_LEVEL
+    levels[seen & (probability < 0.5)] = OCCUPIED_LEVEL
+    levels[completed & (probability >= free_threshold)] = FREE_LEVEL
+    levels[completed & (probability <= occupied_threshold)] = OCCUPIED_LEVEL
     return levels
 
 
@@ -376,12 +388,14 @@ def _trajectory_png(levels: np.ndarray, fusion: Fusion) -> Any:
     return picture
 
 
-def write_fused(out: Path, fusion: Fusion) -> dict[str, Any]:
+def write_fused(out: Path, fusion: Fusion, free_threshold: float = 0.8,
+                occupied_threshold: float = 0.2) -> dict[str, Any]:
     """Write the map files of ``fusion`` into ``out``; returns their cell counts."""
     from PIL import Image
 
     probability = fusion.grid.floor_probability()
-    levels = trinary_map(probability)
+    levels = trinary_map(probability, fusion.grid.observed(), free_threshold,
+                         occupied_threshold)
     Image.fromarray(levels).save(out / "map.pgm", format="PPM")
     atomic_write_text(out / "map.yaml", map_yaml("map.pgm", fusion.grid.origin,
                                                  levels.shape[0]))
@@ -409,6 +423,10 @@ def fuse(task: FuseTask) -> int:
 
     if task.every < 1:
         raise FlatLandsDataError("--every", f"must be >= 1, got {task.every}")
+    if not 0.0 <= task.occupied_threshold < task.free_threshold <= 1.0:
+        raise FlatLandsDataError("--free-threshold", "need 0 <= --occupied-threshold < "
+                                 f"--free-threshold <= 1, got {task.occupied_threshold} and "
+                                 f"{task.free_threshold}")
     out = Path(task.out)
     if out.exists() and not task.overwrite:
         raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
@@ -466,7 +484,7 @@ def fuse(task: FuseTask) -> int:
         lines = [json.dumps(record) for record in records]
     seconds = time.perf_counter() - started
     atomic_write_text(out / "frames.jsonl", "\n".join(lines) + "\n")
-    counts = write_fused(out, fusion)
+    counts = write_fused(out, fusion, task.free_threshold, task.occupied_threshold)
     if task.map_bag:
         from flatlands.fusion.bag import write_occupancy_bag
 
@@ -482,9 +500,12 @@ def fuse(task: FuseTask) -> int:
                "frames_fused": accepted, "skipped": skipped,
                "completions": fusion.completions, "model_loading_s": model_loading,
                "seconds": seconds, "frames_per_second": len(frames) / seconds,
-               "map_rule": "observed cells: P(floor) = sigmoid of the fused log-odds; cells "
-               "never observed: the latest completion's mean of the K samples; free where "
-               "P >= 0.5, occupied below, unknown where neither", **counts}
+               "map_rule": "observed cells: P(floor) = sigmoid of the fused log-odds, free "
+               "where P >= 0.5, occupied below; cells never observed: the latest "
+               "completion's P (the K samples' mean or a deterministic model's own), free "
+               f"where P >= {task.free_threshold:g}, occupied where P <= "
+               f"{task.occupied_threshold:g}, unknown between; unknown where neither",
+               **counts}
     atomic_write_json(out / "summary.json", summary)
     print(f"fused {accepted} of {len(frames)} frames ({len(frames) / seconds:.1f} frames/s, "
           f"{fusion.completions} completions by {complete_task.method}); map "
