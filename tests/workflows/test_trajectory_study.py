@@ -52,11 +52,11 @@ def test_the_robot_drives_the_length_of_the_free_space_facing_along_it():
 
 def test_a_scene_without_a_long_path_gives_none():
     scene = corridor_scene()
-    tiny = BEVScene(floor=scene.floor[:, :20] & False | np.pad(np.ones((10, 10), bool),
-                                                             ((50, 0), (10, 0)))[:, :20],
-                    height=scene.height[:, :20], valid=scene.valid[:, :20],
-                    resolution_m=0.1, origin_m=(0.0, 0.0), metadata=scene.metadata)
-    assert robot_path(tiny, 5, np.random.default_rng(0)) is None
+    floor = np.zeros_like(scene.floor)
+    floor[20:30, 20:30] = True  # a 1 m x 1 m room: no path of MIN_PATH_M
+    small = BEVScene(floor=floor, height=scene.height, valid=scene.valid,
+                     resolution_m=0.1, origin_m=(0.0, 0.0), metadata=scene.metadata)
+    assert robot_path(small, 5, np.random.default_rng(0)) is None
 
 
 def test_the_truth_lands_on_the_map_where_the_first_frame_sees_it():
