@@ -121,3 +121,21 @@ def write_ros2_bag():
         return path
 
     return write
+
+
+@pytest.fixture(scope="session")
+def block_evidence():
+    """``make(count=3, seed=0) -> (F_obs, U)``: bool ``(count, 256, 256)`` evidence with a
+    160 x 128 block of U at a seeded place and random floor elsewhere."""
+    import numpy as np
+
+    def make(count: int = 3, seed: int = 0):
+        rng = np.random.default_rng(seed)
+        unobserved = np.zeros((count, 256, 256), dtype=bool)
+        for index in range(count):
+            row, col = rng.integers(0, 96, 2)
+            unobserved[index, row:row + 160, col:col + 128] = True
+        observed_floor = (rng.random((count, 256, 256)) > 0.4) & ~unobserved
+        return observed_floor, unobserved
+
+    return make

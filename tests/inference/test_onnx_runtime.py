@@ -91,26 +91,17 @@ def cache(tmp_path_factory, monkeypatch):
     return folder / "onnx"
 
 
-def _evidence(count: int = 3, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    unobserved = np.zeros((count, 256, 256), dtype=bool)
-    for index in range(count):
-        row, col = rng.integers(0, 96, 2)
-        unobserved[index, row:row + 160, col:col + 128] = True
-    observed_floor = (rng.random((count, 256, 256)) > 0.4) & ~unobserved
-    return observed_floor, unobserved
-
-
 SAMPLERS = {"flow_matching": 2, "diffusion": 3, "fm_xattn": 2, "fm_residual": 2}
 
 
 @pytest.mark.parametrize("name", ["unet", "pconv_unet", "lama", "lama_ensemble",
                                   *SAMPLERS])
-def test_onnx_probabilities_equal_the_torch_ones_within_1e_4(folders, cache, name):
+def test_onnx_probabilities_equal_the_torch_ones_within_1e_4(folders, cache, name,
+                                                            block_evidence):
     options = {"steps": SAMPLERS[name]} if name in SAMPLERS else {}
     torch_method = create_method(name, folders[name], device="cpu", **options)
     onnx_method = create_method(name, folders[name], device="cpu", runtime="onnx", **options)
-    observed_floor, unobserved = _evidence()
+    observed_floor, unobserved = block_evidence()
     seeds = np.array([5, 6, 7])
     expected = torch_method.predict(observed_floor, unobserved, 2, seeds)
     got = onnx_method.predict(observed_floor, unobserved, 2, seeds)

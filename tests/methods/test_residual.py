@@ -53,16 +53,6 @@ def folders(tmp_path_factory):
             "random": _residual_folder(root, unet, zero_velocity=False)}
 
 
-def _evidence(count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    unobserved = np.zeros((count, 256, 256), dtype=bool)
-    for index in range(count):
-        row, col = rng.integers(0, 96, 2)
-        unobserved[index, row:row + 160, col:col + 128] = True
-    observed_floor = (rng.random((count, 256, 256)) > 0.4) & ~unobserved
-    return observed_floor, unobserved
-
-
 def test_a_zero_velocity_samples_the_mean_plus_the_noise(folders):
     """Closed form: with velocity 0 Heun leaves the residual at its noise z, so a sample is
     m + z on U and the evidence signal on the observed cells (clamped at t = 1)."""
@@ -98,10 +88,10 @@ def test_the_saved_folder_holds_the_mean_unet_and_its_config(folders):
     assert ResidualFMConfig.from_dict(ResidualFMConfig.cpu().to_dict()) == ResidualFMConfig.cpu()
 
 
-def test_samples_keep_the_evidence_differ_and_repeat_under_a_seed(folders):
+def test_samples_keep_the_evidence_differ_and_repeat_under_a_seed(folders, block_evidence):
     method = create_method("fm_residual", folders["random"], steps=3, device="cpu")
     assert method.stochastic and method.settings() == {"steps": 3, "guidance": 0.0, "nfe": 6}
-    observed_floor, unobserved = _evidence(2)
+    observed_floor, unobserved = block_evidence(2)
     samples = method.complete(observed_floor, unobserved, samples=3, seed=[1, 2])
     for index in range(2):
         for k in range(3):

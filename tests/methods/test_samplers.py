@@ -32,16 +32,6 @@ def _save(tmp_path, name: str):
     return save_model(tmp_path / name / "best", objective, modules, resolution=32)
 
 
-def _evidence(count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    unobserved = np.zeros((count, 256, 256), dtype=bool)
-    for index in range(count):
-        row, col = rng.integers(0, 96, 2)
-        unobserved[index, row:row + 160, col:col + 128] = True
-    observed_floor = (rng.random((count, 256, 256)) > 0.4) & ~unobserved
-    return observed_floor, unobserved
-
-
 @pytest.fixture(scope="module")
 def folders(tmp_path_factory):
     root = tmp_path_factory.mktemp("samplers")
@@ -49,10 +39,11 @@ def folders(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", list(RECIPES))
-def test_samples_keep_the_evidence_differ_across_seeds_and_repeat_for_a_seed(folders, name):
+def test_samples_keep_the_evidence_differ_across_seeds_and_repeat_for_a_seed(folders, name,
+                                                                            block_evidence):
     method = create_method(name, folders[name], steps=3, device="cpu")
     assert isinstance(method, SamplerMethod) and method.stochastic
-    observed_floor, unobserved = _evidence(3)
+    observed_floor, unobserved = block_evidence(3)
     samples = method.complete(observed_floor, unobserved, samples=4, seed=[1, 2, 3])
     assert samples.shape == (3, 4, 256, 256) and samples.dtype == bool
     for index in range(3):
@@ -68,8 +59,8 @@ def test_samples_keep_the_evidence_differ_across_seeds_and_repeat_for_a_seed(fol
 
 
 @pytest.mark.parametrize("name", ["flow_matching", "diffusion"])
-def test_batched_and_sequential_sampling_give_the_same_samples(folders, name):
-    observed_floor, unobserved = _evidence(2, seed=1)
+def test_batched_and_sequential_sampling_give_the_same_samples(folders, name, block_evidence):
+    observed_floor, unobserved = block_evidence(2, seed=1)
     seeds = np.array([11, 12])
     batched = create_method(name, folders[name], steps=2, device="cpu", batch_size=2)
     sequential = create_method(name, folders[name], steps=2, device="cpu", sequential=True)
@@ -86,8 +77,8 @@ def test_batched_and_sequential_sampling_give_the_same_samples(folders, name):
 
 @pytest.mark.parametrize("name,steps,per_step", [("flow_matching", 4, 2), ("diffusion", 4, 1),
                                                  ("fm_xattn", 3, 2)])
-def test_nfe_is_counted_per_sample(folders, name, steps, per_step):
-    observed_floor, unobserved = _evidence(2)
+def test_nfe_is_counted_per_sample(folders, name, steps, per_step, block_evidence):
+    observed_floor, unobserved = block_evidence(2)
     method = create_method(name, folders[name], steps=steps, device="cpu")
     method.predict(observed_floor, unobserved, 4, np.array([0, 1]))
     assert method.stats.solver_evaluations == steps * per_step == method.nfe
@@ -156,8 +147,8 @@ def test_train_then_evaluate_a_sampler_from_the_command_line(tmp_path, capsys):
     capsys.readouterr()
 
 
-def test_temperature_scales_the_initial_noise(folders):
-    observed_floor, unobserved = _evidence(2, seed=3)
+def test_temperature_scales_the_initial_noise(folders, block_evidence):
+    observed_floor, unobserved = block_evidence(2, seed=3)
     seeds = np.array([4, 5])
     default = create_method("flow_matching", folders["flow_matching"], steps=2, device="cpu")
     one = create_method("flow_matching", folders["flow_matching"], steps=2, device="cpu",
@@ -193,8 +184,8 @@ def test_temperature_scales_the_initial_noise(folders):
 
 
 @pytest.mark.parametrize("steps", [1, 2, 4])
-def test_the_euler_solver_costs_one_evaluation_per_step(folders, steps):
-    observed_floor, unobserved = _evidence(2)
+def test_the_euler_solver_costs_one_evaluation_per_step(folders, steps, block_evidence):
+    observed_floor, unobserved = block_evidence(2)
     method = create_method("flow_matching", folders["flow_matching"], steps=steps,
                            solver="euler", device="cpu")
     samples = method.complete(observed_floor, unobserved, 3, seed=[0, 1])
