@@ -17,7 +17,6 @@ being occupied), stamped with its frame's time.
 
 from __future__ import annotations
 
-import bisect
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +25,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from flatlands.errors import FlatLandsDataError
-from flatlands.fusion.trajectory import MAX_TIME_DIFFERENCE_S
+from flatlands.fusion.trajectory import nearest_within
 
 DEFAULT_TOPICS = {"image": "/camera/color/image_raw", "depth": "/camera/depth/image_raw",
                   "camera_info": "/camera/color/camera_info", "pose": "/odom"}
@@ -99,15 +98,6 @@ def _pose_matrix(translation, rotation, convention: str) -> np.ndarray:
     return transform
 
 
-def _nearest(times: Sequence[float], stamp: float) -> int | None:
-    right = bisect.bisect_left(times, stamp)
-    best = min((i for i in (right - 1, right) if 0 <= i < len(times)),
-               key=lambda i: abs(times[i] - stamp), default=None)
-    if best is None or abs(times[best] - stamp) > MAX_TIME_DIFFERENCE_S:
-        return None
-    return best
-
-
 def read_bag_frames(path: str | Path, topics: dict[str, str] | None = None,
                     depth_scale: float = 1000.0, pose_convention: str = "optical",
                     camera_frame: str | None = None) -> Iterator[BagFrame]:
@@ -173,7 +163,7 @@ def read_bag_frames(path: str | Path, topics: dict[str, str] | None = None,
     pose_times = [stamp for stamp, _ in messages["pose"]]
     for stamp, message in sorted(messages["image"], key=lambda item: item[0]):
         rgb = decode_image(message, f"{where} {topics['image']} at {stamp:.6f}")
-        depth_index = _nearest(depth_times, stamp)
+        depth_index = nearest_within(depth_times, stamp)
         depth = None
         if depth_index is not None:
             depth_message = messages["depth"][depth_index][1]
@@ -181,7 +171,7 @@ def read_bag_frames(path: str | Path, topics: dict[str, str] | None = None,
                                               f"{depth_times[depth_index]:.6f}")
             depth = (raw.astype(np.float32) / depth_scale if raw.dtype == np.uint16
                      else np.nan_to_num(raw.astype(np.float32), nan=0.0, posinf=0.0))
-        pose_index = _nearest(pose_times, stamp)
+        pose_index = nearest_within(pose_times, stamp)
         pose = None if pose_index is None else messages["pose"][pose_index][1]
         yield BagFrame(stamp, rgb, depth, pose, intrinsics)
 

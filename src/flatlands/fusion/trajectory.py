@@ -146,6 +146,18 @@ def read_trajectory(path: str | Path) -> list[Pose]:
     return read_redwood_log(path) if path.suffix.lower() == ".log" else read_tum_trajectory(path)
 
 
+def nearest_within(times: Sequence[float], stamp: float,
+                   max_difference: float = MAX_TIME_DIFFERENCE_S) -> int | None:
+    """The position in ``times`` (increasing, seconds) of the time nearest ``stamp``, or
+    None when none lies within ``max_difference`` seconds."""
+    right = bisect.bisect_left(times, stamp)
+    best = min((i for i in (right - 1, right) if 0 <= i < len(times)),
+               key=lambda i: abs(times[i] - stamp), default=None)
+    if best is None or abs(times[best] - stamp) > max_difference:
+        return None
+    return best
+
+
 def associate(timestamps: Sequence[float], poses: Sequence[Pose],
               max_difference: float = MAX_TIME_DIFFERENCE_S) -> list[int | None]:
     """For each frame timestamp, the position in ``poses`` of the pose nearest in time, or
@@ -159,13 +171,4 @@ def associate(timestamps: Sequence[float], poses: Sequence[Pose],
     times = [pose.timestamp for pose in poses]
     if any(time is None for time in times):
         raise ValueError("association by time needs timestamped poses (a TUM trajectory)")
-    matched: list[int | None] = []
-    for stamp in timestamps:
-        right = bisect.bisect_left(times, stamp)
-        candidates = [i for i in (right - 1, right) if 0 <= i < len(times)]
-        best = min(candidates, key=lambda i: abs(times[i] - stamp), default=None)
-        if best is None or abs(times[best] - stamp) > max_difference:
-            matched.append(None)
-        else:
-            matched.append(best)
-    return matched
+    return [nearest_within(times, stamp, max_difference) for stamp in timestamps]

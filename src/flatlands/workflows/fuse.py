@@ -159,7 +159,7 @@ def list_frames(task: FuseTask) -> list[Frame]:
         FlatLandsDataError: a missing folder or trajectory, a malformed trajectory, no
             image, or a ``.log`` trajectory with fewer poses than frames.
     """
-    from flatlands.fusion.trajectory import associate, read_trajectory
+    from flatlands.fusion.trajectory import associate, nearest_within, read_trajectory
     from flatlands.workflows.complete import list_images, match_depth
 
     folder = Path(task.frames)
@@ -182,11 +182,12 @@ def list_frames(task: FuseTask) -> list[Frame]:
     if depth_dir is not None:
         depths = [match_depth(image, depth_dir) for image in images]
         if timed and not any(depths):  # TUM: depth files carry their own timestamps
-            candidates = sorted(path for path in depth_dir.iterdir()
-                                if path.suffix.lower() in (".png", ".npy")
-                                and _stamp(path) is not None)
-            matched = associate(stamps, [_TimedPose(_stamp(path)) for path in candidates])
-            depths = [None if index is None else candidates[index] for index in matched]
+            candidates = sorted((path for path in depth_dir.iterdir()
+                                 if path.suffix.lower() in (".png", ".npy")
+                                 and _stamp(path) is not None), key=_stamp)
+            times = [_stamp(path) for path in candidates]
+            depths = [None if index is None else candidates[index]
+                      for index in (nearest_within(times, stamp) for stamp in stamps)]
     if poses[0].timestamp is not None:
         if not timed:
             raise FlatLandsDataError(task.trajectory, "a TUM trajectory needs images named by "
@@ -201,11 +202,6 @@ def list_frames(task: FuseTask) -> list[Frame]:
         transforms = [pose.camera_to_world for pose in poses[:len(images)]]
     return [Frame(image, depth, transform, stamp) for image, depth, transform, stamp
             in zip(images, depths, transforms, stamps, strict=True)]
-
-
-@dataclass(frozen=True)
-class _TimedPose:
-    timestamp: float | None
 
 
 def default_method() -> tuple[str, str] | None:
