@@ -86,7 +86,7 @@ class CompletionMethod(ABC):
         Returns:
             bool ``(N, K, H, W)``; equal to the evidence outside U.
         """
-        return self.complete_with_probability(observed_floor, unobserved, samples, seed)[0]
+        return self._complete(observed_floor, unobserved, samples, seed)[0]
 
     def complete_with_probability(
         self,
@@ -106,6 +106,20 @@ class CompletionMethod(ABC):
             ``(completions, probability)``: bool ``(N, K, H, W)`` as :meth:`complete`, and
             float32 ``(N, H, W)`` in [0, 1].
         """
+        completions, single = self._complete(observed_floor, unobserved, samples, seed)
+        if single is None:
+            return completions, completions.mean(axis=1, dtype=np.float64).astype(np.float32)
+        unobserved = np.asarray(unobserved, dtype=bool)
+        probability = np.where(unobserved, np.clip(single, 0.0, 1.0),
+                               np.asarray(observed_floor, dtype=np.float32))
+        return completions, probability.astype(np.float32)
+
+    def _complete(
+        self, observed_floor: np.ndarray, unobserved: np.ndarray, samples: int,
+        seed: int | Sequence[int] | np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The completions, and the prediction itself (float32 ``(N, H, W)``) when it is
+        one continuous map, else None."""
         observed_floor = np.asarray(observed_floor, dtype=bool)
         unobserved = np.asarray(unobserved, dtype=bool)
         if observed_floor.ndim != 3 or observed_floor.shape != unobserved.shape:
@@ -137,13 +151,7 @@ class CompletionMethod(ABC):
         single = prediction[:, 0].astype(np.float32) if continuous else None
         if prediction.shape[1] != samples:
             prediction = np.broadcast_to(prediction, (count, samples, height, width))
-        completions = assemble_completion(observed_floor, unobserved, prediction)
-        if single is not None:
-            probability = np.where(unobserved, np.clip(single, 0.0, 1.0),
-                                   observed_floor.astype(np.float32))
-        else:
-            probability = completions.mean(axis=1, dtype=np.float64)
-        return completions, probability.astype(np.float32)
+        return assemble_completion(observed_floor, unobserved, prediction), single
 
     @abstractmethod
     def predict(
