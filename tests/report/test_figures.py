@@ -24,6 +24,7 @@ from flatlands.report.figures import (
     map_image,
     method_colours,
     multi_solution_panel,
+    probability_calibration,
     qualitative_grid,
     reliability_curve,
     sample_strip,
@@ -312,6 +313,26 @@ def test_boundary_variance_with_only_deterministic_methods(tmp_path):
                                      dpi=DPI))
     colours = method_colours(["unet", "lama"])
     assert colour_pixels(image, colours["unet"]) == colour_pixels(image, colours["lama"]) == 0
+
+
+def test_probability_calibration_draws_each_method_with_a_block(tmp_path):
+    from flatlands.evaluation import calibration
+
+    probability = np.array([[[0.05, 0.5], [0.97, 1.0]]])
+    floor = np.array([[[False, True], [True, True]]])
+    bins = calibration.histogram(probability, floor, np.ones_like(floor))
+    record = {"pbin": {key: bins[key][0].tolist() for key in calibration.HISTOGRAM_KEYS}}
+    block = calibration.summary([record])
+    summaries = [{"method": "unet", "samples": 1, "probability": block},
+                 {"method": "diffusion", "samples": 4, "probability": block},
+                 {"method": "lama", "samples": 1}]  # no histograms: left out
+    image = opened(probability_calibration(tmp_path / "p.png", summaries, dpi=DPI))
+    colours = method_colours(["unet", "diffusion", "lama"])
+    assert colour_pixels(image, colours["unet"]) > 20
+    assert colour_pixels(image, colours["diffusion"]) > 20
+    assert colour_pixels(image, colours["lama"]) == 0
+    empty = opened(probability_calibration(tmp_path / "e.png", summaries[2:], dpi=DPI))
+    assert colour_pixels(empty, colours["lama"]) == 0
 
 
 def test_k_sensitivity_with_and_without_ood(tmp_path):

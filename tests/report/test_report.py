@@ -123,7 +123,9 @@ def test_every_figure_is_written_and_referenced(report):
     manifest = json.loads((report / "report.json").read_text())
     names = {Path(path).name for path in manifest["figures"]}
     assert {"qualitative.png", "reliability.png", "data_histograms.png", "tiers.png",
-            "k_sensitivity.png", "boundary_variance.png", "samples_00.png"} <= names
+            "k_sensitivity.png", "boundary_variance.png", "samples_00.png",
+            "probability_calibration.png"} <= names
+    assert "## Free-space curve" in (report / "report.md").read_text()
     markdown = (report / "report.md").read_text()
     for path in manifest["figures"]:
         file = report / path

@@ -27,6 +27,7 @@ from typing import Any
 from tqdm import tqdm
 
 from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.calibration import HISTOGRAM_KEYS, histogram_columns
 from flatlands.evaluation.scoring import (
     ATTRIBUTE_COLUMNS,
     CALIBRATION_COLUMNS,
@@ -98,11 +99,18 @@ def _check_run(out: Path, settings: dict[str, Any], overwrite: bool) -> None:
 def _csv_text(records: Sequence[dict[str, Any]], samples: int) -> str:
     paths = list(PATH_COLUMNS) if PATH_COLUMNS[0] in records[0] else []
     calibration = [c for c in CALIBRATION_COLUMNS if c in records[0]]
+    histogram = histogram_columns() if "pbin" in records[0] else []
     columns = [*ATTRIBUTE_COLUMNS, *METRIC_COLUMNS, *calibration, *paths,
-               *[f"best_of_{k + 1}" for k in range(samples)]]
-    rows = ({**record, **{f"best_of_{k + 1}": v for k, v in enumerate(record["best_of_k"])}}
-            for record in records)
-    return csv_text(columns, rows)
+               *[f"best_of_{k + 1}" for k in range(samples)], *histogram]
+
+    def row(record: dict[str, Any]) -> dict[str, Any]:
+        flat = {f"best_of_{k + 1}": v for k, v in enumerate(record["best_of_k"])}
+        if histogram:
+            flat.update({f"pbin{i:02d}_{key}": v for key in HISTOGRAM_KEYS
+                         for i, v in enumerate(record["pbin"][key])})
+        return {**record, **flat}
+
+    return csv_text(columns, (row(record) for record in records))
 
 
 def subset_indices(total: int, limit: int | None, every: int) -> list[int]:

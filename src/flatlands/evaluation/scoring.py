@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from flatlands import metrics
+from flatlands.evaluation import calibration
 from flatlands.observation import Observation
 from flatlands.quantities import benchmark_tier, difficulty, floor_prevalence, is_hard, r_cond
 
@@ -78,6 +79,15 @@ def stack_evidence(observations: Sequence[Observation]) -> dict[str, np.ndarray]
     }
 
 
+def floor_probability(samples: np.ndarray, probability: np.ndarray | None) -> np.ndarray:
+    """P(floor) ``(N, H, W)``: ``probability`` when the method gives one, else the mean of the
+    samples ``(N, K, H, W)`` as float32 (as the methods give it, so that scoring saved
+    predictions gives what scoring the method did)."""
+    if probability is None:
+        return samples.mean(axis=1, dtype=np.float64).astype(np.float32)
+    return np.asarray(probability)
+
+
 def free_calibration(samples: np.ndarray, probability: np.ndarray | None, floor: np.ndarray,
                      region: np.ndarray, threshold: float = FREE_THRESHOLD
                      ) -> dict[str, np.ndarray]:
@@ -89,7 +99,7 @@ def free_calibration(samples: np.ndarray, probability: np.ndarray | None, floor:
         samples: bool ``(N, K, H, W)``; probability: float ``(N, H, W)`` P(floor), or None
             for the samples' mean.
     """
-    p = samples.mean(axis=1) if probability is None else np.asarray(probability)
+    p = floor_probability(samples, probability)
     marked = p >= threshold
     if samples.shape[1] > 1:
         marked &= samples.all(axis=1)
@@ -119,8 +129,9 @@ def score_batch(
 
     Returns:
         N records (dicts) with :data:`ATTRIBUTE_COLUMNS`, :data:`METRIC_COLUMNS`,
-        :data:`CALIBRATION_COLUMNS` (and :data:`PATH_COLUMNS` when ``paths``) and
-        ``best_of_k`` (list of K floats: best-of-k IoU over the first k samples).
+        :data:`CALIBRATION_COLUMNS` (and :data:`PATH_COLUMNS` when ``paths``),
+        ``best_of_k`` (list of K floats: best-of-k IoU over the first k samples) and
+        ``pbin`` (P(floor)'s histogram on M_eval: :func:`calibration.histogram`, lists).
     """
     maps = stack_evidence(observations)
     region = maps["unobserved"] & maps["valid"]
@@ -131,6 +142,7 @@ def score_batch(
         samples, maps["floor"], maps["unobserved"], radius=BOUNDARY_RADIUS
     )
     ratio = r_cond(maps["observed_floor"], maps["floor"])
+    p_floor = floor_probability(samples, probability)
     prevalence = floor_prevalence(maps["floor"], region)
     values = {
         "r_cond": ratio,
@@ -143,8 +155,9 @@ def score_batch(
         "f1_best": spread["f1_best"], "iou_mean": spread["iou_mean"],
         "mes": spread["mes"], "var": spread["var"],
         "var_interior": boundary["var_interior"], "var_boundary": boundary["var_boundary"],
-        **free_calibration(samples, probability, maps["floor"], region),
+        **free_calibration(samples, p_floor, maps["floor"], region),
     }
+    bins = calibration.histogram(p_floor, maps["floor"], region)
     records = []
     for i, obs in enumerate(observations):
         record: dict[str, Any] = {
@@ -157,6 +170,7 @@ def score_batch(
         record["tier"] = str(values["tier"][i])
         record["hard"] = int(bool(values["hard"][i]))
         record["best_of_k"] = [float(v) for v in curve[i]]
+        record["pbin"] = {key: bins[key][i].tolist() for key in calibration.HISTOGRAM_KEYS}
         records.append(record)
     if paths:
         for record, extra in zip(records, path_records(observations, samples, paths),

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from flatlands.evaluation import calibration
 from flatlands.files import format_stat
 from flatlands.metrics import mean_std
 
@@ -101,6 +102,8 @@ def summarize(records: Sequence[Record], method: str, samples: int) -> dict[str,
         **({"calibration": {column: _stat(records, column) for column in
                             ("free_precision", "free_recall")}}
            if records and "free_precision" in records[0] else {}),
+        **({"probability": calibration.summary(records)}
+           if records and "pbin" in records[0] else {}),
         **({"paths": {column: _stat(records, column) for column in
                       ("path_goals", "path_found", "path_feasible", "path_length_ratio")}}
            if records and "path_feasible" in records[0] else {}),
@@ -108,6 +111,27 @@ def summarize(records: Sequence[Record], method: str, samples: int) -> dict[str,
 
 
 # --- Markdown -------------------------------------------------------------------------------
+
+CURVE_THRESHOLDS: tuple[float, ...] = (0.5, 0.8, 0.95, 1.0)
+"""Thresholds of the free-space curve shown in the tables (all of them are in the summary)."""
+
+
+def _curve_cells(summary: dict[str, Any]) -> list[str]:
+    block = summary["probability"]
+    points = {point["threshold"]: point for point in block["free_curve"]}
+
+    def pair(point: dict[str, float]) -> str:
+        if not np.isfinite(point["precision"]):
+            return "–"
+        return f"{point['precision']:.3f} / {point['recall']:.3f}"
+
+    best = block["recall_at_precision"]
+    reach = "–" if not np.isfinite(best["recall"]) else (
+        f"{best['recall']:.3f} (t = {best['threshold']})")
+    ece = block["reliability"]["ece"]
+    return ["–" if not np.isfinite(ece) else f"{ece:.3f}",
+            *[pair(points[t]) for t in CURVE_THRESHOLDS], reach]
+
 
 
 def _sci(stat: Stat) -> str:
@@ -239,6 +263,19 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
             ["Method", "K", "free precision ↑", "free recall ↑"],
             _rows(summaries, lambda s: [format_stat(s["calibration"][m]) for m in (
                 "free_precision", "free_recall")]),
+        )
+    if all("probability" in s for s in summaries):
+        section(
+            "Free-space curve",
+            "P(floor) on M_eval pooled over every observation's cells: marking free each cell "
+            "with P >= t, the share of marked cells truly floor (precision) and of truly "
+            "floor cells marked (recall), as precision / recall; for a sampler P is the "
+            f"mean of its K samples, so P >= 1 is their agreement. The last column is the "
+            f"highest recall at precision >= {calibration.TARGET_PRECISION} (its t). ECE: "
+            "expected calibration error of P over the bins of the reliability diagram.",
+            ["Method", "K", "ECE ↓", *[f"t = {t}" for t in CURVE_THRESHOLDS],
+             f"recall at precision ≥ {calibration.TARGET_PRECISION}"],
+            _rows(summaries, _curve_cells),
         )
     if all("paths" in s for s in summaries):
         section(

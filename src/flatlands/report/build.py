@@ -238,6 +238,14 @@ def _write_page(root: Path, found: Discovered, config: ReportConfig) -> dict[str
         page.figure(figures.boundary_variance(folder / "boundary_variance.png", summaries,
                                               dpi=config.dpi),
                     "Mean per-cell variance near floor edges and in the interior of U.")
+        for title in ("Free-space calibration", "Free-space curve"):
+            if title in sections:
+                page.section(title, sections.pop(title))
+        if any(s.get("probability") for s in summaries):
+            page.figure(figures.probability_calibration(
+                folder / "probability_calibration.png", summaries, dpi=config.dpi),
+                "P(floor) on M_eval: reliability diagram (left) and the free-space "
+                "precision/recall curve of marking P >= t free (right).")
         for title, text in sections.items():  # anything added to the tables later
             page.section(title, text)
     for number, sweep in enumerate(found.sweeps):

@@ -644,6 +644,58 @@ def boundary_variance(path: str | Path, summaries: Sequence[Mapping[str, Any]], 
     return write_png(figure, path, dpi)
 
 
+# --- 6b. P(floor): reliability diagram and free-space curve ---------------------------------
+
+
+def probability_calibration(path: str | Path, summaries: Sequence[Mapping[str, Any]], *,
+                            dpi: int = DEFAULT_DPI) -> Path:
+    """Two panels from each summary's ``"probability"`` block
+    (:func:`flatlands.evaluation.calibration.summary`): the reliability diagram (mean P(floor)
+    per bin against the share of its cells truly floor; the diagonal is calibrated) and the
+    free-space curve (precision against recall of marking ``P >= t`` free, one point per
+    bin edge, the target precision dotted). Methods without the block are left out.
+    """
+    title = "P(floor) on M_eval: reliability and free-space curve"
+    present = [s for s in summaries if s.get("probability")]
+    if not present:
+        return _message_figure(path, title, "no probability histograms (evaluations older "
+                               "than the free-space curve)", dpi)
+    labels = [str(s["method"]) for s in present]
+    colours = method_colours(labels)
+    figure = _figure(11.0, 4.6, dpi)
+    left, right = figure.subplots(1, 2)
+    left.plot([0, 1], [0, 1], color="0.6", linestyle="--", linewidth=1)
+    for summary, label in zip(present, labels, strict=True):
+        block = summary["probability"]
+        numbers = block["reliability"]
+        mean_p = np.array(numbers["mean_p"], dtype=np.float64)
+        share = np.array(numbers["floor_share"], dtype=np.float64)
+        used = np.isfinite(mean_p) & np.isfinite(share)
+        ece = float(numbers["ece"])
+        left.plot(mean_p[used], share[used], marker="o", markersize=3, color=colours[label],
+                  label=f"{label} (ECE {ece:.3f})")
+        curve = block["free_curve"]
+        precision = np.array([p["precision"] for p in curve], dtype=np.float64)
+        recall = np.array([p["recall"] for p in curve], dtype=np.float64)
+        shown = np.isfinite(precision) & np.isfinite(recall)
+        right.plot(recall[shown], precision[shown], marker="o", markersize=3,
+                   color=colours[label], label=label)
+    target = float(present[0]["probability"]["recall_at_precision"]["precision"])
+    right.axhline(target, color="0.5", linestyle=":", linewidth=1)
+    left.set_xlim(0, 1)
+    left.set_ylim(0, 1)
+    left.set_xlabel("mean P(floor) in the bin")
+    left.set_ylabel("share of the bin's cells truly floor")
+    left.set_title("reliability diagram")
+    left.legend(fontsize=7)
+    right.set_xlabel("free recall (truly floor cells marked free)")
+    right.set_ylabel("free precision (marked cells truly floor)")
+    right.set_title(f"free-space curve, P >= t (dotted: precision {target})")
+    right.legend(fontsize=7)
+    figure.suptitle(title)
+    return write_png(figure, path, dpi)
+
+
 # --- 7. K-sensitivity -----------------------------------------------------------------------
 
 

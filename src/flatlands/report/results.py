@@ -24,8 +24,9 @@ from pathlib import Path
 from typing import Any
 
 from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.calibration import HISTOGRAM_KEYS, PROBABILITY_EDGES
 from flatlands.evaluation.runner import CSV_FILE, GALLERY_DIR, RUN_FILE, SUMMARY_FILE
-from flatlands.evaluation.scoring import ATTRIBUTE_COLUMNS, METRIC_COLUMNS
+from flatlands.evaluation.scoring import ATTRIBUTE_COLUMNS, CALIBRATION_COLUMNS, METRIC_COLUMNS
 from flatlands.evaluation.sweep import SWEEP_JSON
 from flatlands.evaluation.tables import summarize
 from flatlands.methods import method_classes
@@ -117,6 +118,13 @@ def parse_record(row: dict[str, str], where: Path) -> dict[str, Any]:
         curve = sorted((int(name.removeprefix("best_of_")), value) for name, value in row.items()
                        if name.startswith("best_of_"))
         record["best_of_k"] = [_float(value) for _, value in curve]
+        for column in CALIBRATION_COLUMNS:  # absent in evaluations older than issue 16
+            if column in row:
+                record[column] = _float(row[column])
+        if "pbin00_cells" in row:
+            record["pbin"] = {key: [_float(row[f"pbin{i:02d}_{key}"])
+                                    for i in range(len(PROBABILITY_EDGES))]
+                              for key in HISTOGRAM_KEYS}
     except KeyError as error:
         raise FlatLandsDataError(where, f"missing column {error.args[0]!r}") from error
     except ValueError as error:
