@@ -142,6 +142,31 @@ def test_generator_total_is_the_configured_weighted_sum(rec: float, adv: float, 
     assert terms["l1"].item() == pytest.approx(reference.item(), rel=1e-5)
 
 
+def test_before_adversarial_start_the_generator_learns_from_the_l1_alone() -> None:
+    torch.manual_seed(0)
+    objective = LamaObjective(tiny_config(), LamaRecipe(adversarial_start=3))
+    modules = objective.build_modules()
+    batch = fixed_batch()
+    warm = objective.generator_losses(modules["generator"], modules["discriminator"], batch,
+                                      adversarial=False)
+    assert warm["loss"].item() == pytest.approx(10.0 * warm["l1"].item(), rel=1e-6)
+    # the training step switches the GAN terms on at step 3, not before
+    seen = []
+    original = objective.generator_losses
+
+    def spy(*args, adversarial=True):
+        seen.append(adversarial)
+        return original(*args, adversarial=adversarial)
+
+    objective.generator_losses = spy
+    optimizers = make_optimizers(objective, modules, lr=1e-3)
+    for step in range(5):
+        objective.training_step(modules, optimizers, batch, step)
+    assert seen == [False, False, False, True, True]
+    with pytest.raises(ValueError, match="adversarial_start"):
+        LamaRecipe(adversarial_start=-1)
+
+
 def test_training_steps_update_both_networks_and_reduce_the_masked_l1() -> None:
     torch.manual_seed(0)
     objective = LamaObjective(tiny_config())

@@ -6,6 +6,12 @@ Generator loss (weights from :class:`LamaRecipe`, paper 10 / 10 / 250)::
         + lambda_adv * (-mean D(fake))                       hinge generator loss
         + lambda_fm  * mean_l MSE(D_l(fake), D_l(real))      LaMa's feature_matching_loss
 
+With ``adversarial_start = S > 0`` the generator's first S steps use the reconstruction
+term alone (the adversarial and feature-matching weights are 0 before step S), while the
+discriminator trains on every step: a reconstruction warm-up before the GAN terms, as
+GAN super-resolution recipes (ESRGAN's PSNR-oriented start) do. The paper's recipe is
+``S = 0``.
+
 Discriminator loss (hinge, unweighted as in LaMa)::
 
     L_D = mean relu(1 - D(real)) + mean relu(1 + D(fake))
@@ -61,16 +67,19 @@ class LamaRecipe:
         feature_matching_weight: lambda_fm, weight of discriminator feature matching.
         discriminator_lr_scale: discriminator learning rate as a multiple of the generator's
             (1 in the paper's shared schedule; LaMa's own recipe uses 0.1).
+        adversarial_start: the step from which the generator's adversarial and feature
+            matching terms count (0, the paper's: from the start).
     """
 
     reconstruction_weight: float = 10.0
     adversarial_weight: float = 10.0
     feature_matching_weight: float = 250.0
     discriminator_lr_scale: float = 1.0
+    adversarial_start: int = 0
 
     def __post_init__(self) -> None:
         for name in ("reconstruction_weight", "adversarial_weight", "feature_matching_weight",
-                     "discriminator_lr_scale"):
+                     "discriminator_lr_scale", "adversarial_start"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -135,9 +144,13 @@ class LamaObjective(Objective, LamaFamily):
         return {"discriminator": {"lr_scale": self.recipe.discriminator_lr_scale}}
 
     def generator_losses(
-        self, generator: nn.Module, discriminator: nn.Module, batch: dict[str, Tensor]
+        self, generator: nn.Module, discriminator: nn.Module, batch: dict[str, Tensor],
+        adversarial: bool = True,
     ) -> dict[str, Tensor]:
         """The generator's loss terms on ``batch`` (float32 ``(N, 1, r, r)`` maps).
+
+        ``adversarial`` False leaves the adversarial and feature-matching terms out of the
+        total (they are still computed and logged): the warm-up before ``adversarial_start``.
 
         Returns:
             scalars ``"loss"`` (weighted total), ``"l1"``, ``"adv_g"``, ``"fm"`` (unweighted
@@ -156,10 +169,11 @@ class LamaObjective(Objective, LamaFamily):
             _, real_features = discriminator(real)
         adv_g = hinge_generator_loss(fake_logits)
         fm = feature_matching_loss(fake_features, real_features)
+        gan = 1.0 if adversarial else 0.0
         loss = (
             recipe.reconstruction_weight * l1
-            + recipe.adversarial_weight * adv_g
-            + recipe.feature_matching_weight * fm
+            + gan * recipe.adversarial_weight * adv_g
+            + gan * recipe.feature_matching_weight * fm
         )
         return {"loss": loss, "l1": l1, "adv_g": adv_g, "fm": fm, "real": real, "fake": fake}
 
@@ -184,7 +198,8 @@ class LamaObjective(Objective, LamaFamily):
             (unweighted), ``"d_loss"`` (discriminator hinge loss before its step).
         """
         generator, discriminator = modules["generator"], modules["discriminator"]
-        terms = self.generator_losses(generator, discriminator, batch)
+        terms = self.generator_losses(generator, discriminator, batch,
+                                      adversarial=step >= self.recipe.adversarial_start)
         optimizers["generator"].zero_grad(set_to_none=True)
         terms["loss"].backward()
         optimizers["generator"].step()
