@@ -180,13 +180,13 @@ def test_train_then_evaluate_from_the_command_line(folders, tmp_path, capsys):
 
 def test_the_mean_can_be_a_shipped_model_id():
     from flatlands import zoo
-    from flatlands.commands.train import resolve_mean_model
+    from flatlands.commands.train import resolve_reference
 
     shipped = zoo.default_model("unet", "open")
     if shipped is None:
         pytest.skip("no shipped open-conditioning unet")
-    assert resolve_mean_model("", "open") == shipped.id
-    assert resolve_mean_model("runs/unet", "open") == "runs/unet"
+    assert resolve_reference("", "open") == shipped.id
+    assert resolve_reference("runs/unet", "open") == "runs/unet"
     from flatlands.networks import UNetConfig
 
     cpu = {"base_channels": UNetConfig.cpu().base_channels,
@@ -199,4 +199,4 @@ def test_the_mean_can_be_a_shipped_model_id():
     assert all(torch.equal(state[key], weights[key]) for key in state)
     if zoo.default_model("unet", "paper") is None:
         with pytest.raises(ValueError, match="no shipped unet for the paper conditioning"):
-            resolve_mean_model("", "paper")
+            resolve_reference("", "paper")

@@ -23,6 +23,7 @@ from flatlands.workflows.ensemble import ENSEMBLE_METHOD, train_ensemble
 from flatlands.zoo import default_model
 
 MEAN_MODEL_FIELD = "mean_model"
+TEACHER_FIELD = "teacher"
 """The model field of a residual sampler that names its mean U-Net."""
 
 _OVERRIDES: dict[str, str] = {
@@ -36,7 +37,7 @@ _OVERRIDES: dict[str, str] = {
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "train", help="train a learned method (unet, pconv_unet, lama, lama_ensemble, "
-        "diffusion, flow_matching, fm_xattn, fm_residual)",
+        "diffusion, flow_matching, fm_xattn, fm_residual, fm_residual_distilled)",
         description="Train a learned completion method on the train split of a release or "
         "packed store, validating on its val split by micro-IoU. Writes RUN/last (resumable), "
         "RUN/best and RUN/log.jsonl; rerunning the same command resumes. lama_ensemble trains "
@@ -47,7 +48,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="unet, pconv_unet, lama, lama_ensemble, diffusion, flow_matching, "
                         "fm_xattn, fm_residual (flow matching of the residual around a U-Net: "
                         "--model mean_model=FOLDER or a shipped id, default the shipped unet "
-                        "of the conditioning)")
+                        "of the conditioning), fm_residual_distilled (fm_residual distilled "
+                        "into 2 Euler steps: --model teacher=FOLDER or a shipped id, default "
+                        "the shipped fm_residual of the conditioning)")
     parser.add_argument("--data", required=True, action="append", metavar="DATA[*N]",
                         help="release folder, zip or packed store; repeat the flag to train "
                         "on several (DATA*N counts one N times, e.g. a small real set)")
@@ -102,19 +105,21 @@ def model_overrides(items: list[str]) -> dict[str, Any]:
     return values
 
 
-def resolve_mean_model(value: str, conditioning: str) -> str:
-    """A residual sampler's mean U-Net: ``value`` as given (a model folder or a shipped
-    model id), or with ``value`` empty the id of the shipped U-Net of ``conditioning``.
+def resolve_reference(value: str, conditioning: str, field: str = MEAN_MODEL_FIELD,
+                      family: str = "unet") -> str:
+    """A model another one is trained from (a residual sampler's mean U-Net, a distilled
+    sampler's teacher): ``value`` as given (a model folder or a shipped model id), or with
+    ``value`` empty the id of the shipped ``family`` model of ``conditioning``.
 
     Raises:
-        ValueError: no value and no shipped U-Net for the conditioning.
+        ValueError: no value and no shipped model of the family for the conditioning.
     """
     if value:
         return value
-    shipped = default_model("unet", conditioning)
+    shipped = default_model(family, conditioning)
     if shipped is None:
-        raise ValueError(f"no shipped unet for the {conditioning} conditioning: give the "
-                         f"mean U-Net as --model {MEAN_MODEL_FIELD}=FOLDER")
+        raise ValueError(f"no shipped {family} for the {conditioning} conditioning: give it "
+                         f"as --model {field}=FOLDER")
     return shipped.id
 
 
@@ -152,13 +157,17 @@ def run(args: argparse.Namespace) -> int:
         config = TrainConfig.preset(args.preset, method, **overrides)
         if args.model:
             config = config.replace(model={**config.model, **model_overrides(args.model)})
-        if MEAN_MODEL_FIELD in config.model:
-            mean = resolve_mean_model(str(config.model[MEAN_MODEL_FIELD]), config.conditioning)
-            config = config.replace(model={**config.model, MEAN_MODEL_FIELD: mean})
-        if args.model or MEAN_MODEL_FIELD in config.model:
+        for field, family in ((MEAN_MODEL_FIELD, "unet"), (TEACHER_FIELD, "fm_residual")):
+            if field in config.model:
+                chosen = resolve_reference(str(config.model[field]), config.conditioning,
+                                           field, family)
+                config = config.replace(model={**config.model, field: chosen})
+        if args.model or MEAN_MODEL_FIELD in config.model or TEACHER_FIELD in config.model:
             objective = build_objective(config)  # an unknown or bad field fails here, named
             if MEAN_MODEL_FIELD in config.model:
                 objective.mean_state()  # and a mean model that is no fitting U-Net
+            if TEACHER_FIELD in config.model:
+                objective.teacher_network()  # and a teacher that is no fitting fm_residual
     except (KeyError, ValueError, TypeError) as error:
         parser.error(str(error).strip("'\""))
     if not ensemble:

@@ -28,9 +28,11 @@ BUILTIN_FAMILY_MODULES: tuple[str, ...] = (
     "flatlands.inference.deterministic",
     "flatlands.inference.generative",
     "flatlands.inference.residual",
+    "flatlands.inference.distilled",
 )
 """Modules whose import registers the built-in families (``unet``, ``pconv_unet``, ``lama``,
-``diffusion``, ``flow_matching``, ``fm_xattn``, ``fm_residual``)."""
+``diffusion``, ``flow_matching``, ``fm_xattn``, ``fm_residual``,
+``fm_residual_distilled``)."""
 
 _FAMILIES: dict[str, type[ModelFamily]] = {}
 

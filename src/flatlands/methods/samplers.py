@@ -1,5 +1,5 @@
 """The stochastic posterior samplers behind the method interface: ``diffusion``,
-``flow_matching``, ``fm_xattn`` and our ``fm_residual``.
+``flow_matching``, ``fm_xattn`` and our ``fm_residual`` and ``fm_residual_distilled``.
 
 Each loads a training run (``best/``, else ``last/``) of its family
 (:mod:`flatlands.inference.generative`), pools the canonical evidence to the
@@ -234,3 +234,11 @@ class ResidualFMMethod(SamplerMethod):
     (:mod:`flatlands.inference.residual`): Heun 5 steps, unguided."""
 
     name = "fm_residual"
+
+
+@register_method
+class DistilledResidualFMMethod(SamplerMethod):
+    """Ours: ``fm_residual`` distilled into 2 Euler steps
+    (:mod:`flatlands.inference.distilled`), unguided."""
+
+    name = "fm_residual_distilled"

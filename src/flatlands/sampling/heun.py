@@ -24,25 +24,31 @@ def heun_solve(
     start: Tensor,
     steps: int,
     clamp: EvidenceClamp | None = None,
+    span: tuple[float, float] = (0.0, 1.0),
 ) -> Tensor:
-    """Integrate from ``x(0) = start`` to t = 1.
+    """Integrate from ``x(t0) = start`` to ``t1``, ``(t0, t1) = span`` (the whole path, 0 to 1,
+    by default; a part of it is what a distilled sampler's teacher runs per student step).
 
     Args:
         velocity: ``v(x, t)`` with ``t`` float ``(B,)``; returns ``x``'s shape.
         start: x(0), float ``(B, C, h, w)`` (the Gaussian noise x_0).
         steps: N >= 1 Heun steps.
         clamp: per-stage evidence clamping.
+        span: ``(t0, t1)``, 0 <= t0 < t1 <= 1; the N steps divide it evenly.
 
     Returns:
-        x(1), float ``(B, C, h, w)``.
+        x(t1), float ``(B, C, h, w)``.
     """
     if steps < 1:
         raise ValueError(f"Heun steps must be >= 1, got {steps}")
+    begin, end = float(span[0]), float(span[1])
+    if not 0.0 <= begin < end <= 1.0:
+        raise ValueError(f"span must satisfy 0 <= t0 < t1 <= 1, got {span}")
     signal = start.float()
     batch = signal.shape[0]
     if clamp is not None:
-        signal = clamp.flow(signal, 0.0)
-    times = torch.linspace(0.0, 1.0, steps + 1, dtype=torch.float64)
+        signal = clamp.flow(signal, begin)
+    times = torch.linspace(begin, end, steps + 1, dtype=torch.float64)
     for index in range(steps):
         now, after = float(times[index]), float(times[index + 1])
         size = after - now

@@ -19,9 +19,10 @@ BUILTIN_OBJECTIVE_MODULES: tuple[str, ...] = (
     "flatlands.training.objectives.lama",
     "flatlands.training.objectives.generative",
     "flatlands.training.objectives.residual",
+    "flatlands.training.objectives.distilled",
 )
 """Modules whose import registers the built-in objectives (``unet``, ``pconv_unet``, ``lama``,
-``diffusion``, ``flow_matching``, ``fm_xattn``, ``fm_residual``)."""
+``diffusion``, ``flow_matching``, ``fm_xattn``, ``fm_residual``, ``fm_residual_distilled``)."""
 
 
 def load_builtin_objectives() -> None:
