@@ -311,6 +311,24 @@ def test_ransac_prior_ignores_a_larger_wall():
     assert np.array_equal(again.normal, plane.normal)  # default rng: seed 0
 
 
+def test_ransac_scored_on_a_subset_finds_the_plane_the_full_count_finds():
+    rng = np.random.default_rng(2)
+    floor = plane_patch(1, 1.25, ((-2.0, 2.0), (0.5, 4.0)), 12000, rng)
+    clutter = rng.uniform((-2.0, -1.0, 0.5), (2.0, 1.2, 4.0), (4000, 3))
+    points = np.vstack([floor, clutter])
+    full, full_inliers = fit_plane_ransac(points, trials=200, threshold_m=0.03,
+                                          score_points=None)
+    subset, subset_inliers = fit_plane_ransac(points, trials=200, threshold_m=0.03,
+                                              score_points=1024)
+    assert subset.normal @ full.normal > np.cos(np.radians(0.2))
+    assert subset.offset == pytest.approx(full.offset, abs=0.002)
+    # the winner's inliers are counted on every point, not on the subset
+    assert subset_inliers.shape == (16000,) and subset_inliers[:12000].mean() > 0.99
+    assert (subset_inliers != full_inliers).mean() < 0.005
+    with pytest.raises(ValueError, match="score_points"):
+        fit_plane_ransac(points, score_points=2)
+
+
 def test_degenerate_plane_inputs_are_rejected():
     with pytest.raises(FrontEndError, match="frame rejected: only 2 points"):
         fit_plane_ransac(np.zeros((2, 3)))

@@ -33,7 +33,10 @@ IMAGE_UP: tuple[float, float, float] = (0.0, -1.0, 0.0)
 """Camera-frame direction of the image's "up" (-Y): the default hint for which side of the
 floor plane is up (right for any pitch and roll below 90 deg)."""
 
-_SCORE_BUDGET = 1 << 22  # point-plane distances per RANSAC batch (32 MiB of float64)
+SCORE_POINTS = 8192
+"""The most points a RANSAC candidate is scored on (:func:`fit_plane_ransac`)."""
+
+_SCORE_BUDGET = 1 << 21  # point-plane distances per RANSAC batch (8 MiB of float32)
 
 
 def _as_points(points: np.ndarray, name: str = "points") -> np.ndarray:
@@ -171,7 +174,8 @@ def remove_statistical_outliers(
     if count < 3:
         return np.ones(count, dtype=bool)
     k = min(neighbours, count - 1)
-    distances, _ = cKDTree(points).query(points, k=k + 1)
+    # every core queries its share of the points (the answers do not depend on the split)
+    distances, _ = cKDTree(points).query(points, k=k + 1, workers=-1)
     # column 0 is the point itself (distance 0; a duplicate point gives the same 0)
     mean_distance = distances[:, 1:].mean(axis=1)
     if rule == "depth":
@@ -256,13 +260,18 @@ def fit_plane_ransac(
     rng: np.random.Generator | int | None = None,
     normal_prior: np.ndarray | tuple[float, float, float] | None = None,
     max_angle_deg: float | None = None,
+    score_points: int | None = SCORE_POINTS,
 ) -> tuple[Plane, np.ndarray]:
     """Fit the dominant plane with RANSAC, then refine it by least squares.
 
     Each trial samples 3 points (with replacement; degenerate triples are skipped) and
-    counts the inliers ``|distance| < threshold_m``; trials run in vectorised batches.
-    The candidate with the most inliers (first one on ties) wins; its inliers are refitted
-    by :func:`refine_plane_svd` and the inliers recomputed with the refined plane.
+    counts the inliers ``|distance| < threshold_m`` (in float32); trials run in vectorised
+    batches. With more than ``score_points`` points the counts are taken on a random subset of
+    that many (drawn once, from ``rng``), which ranks the candidates as the full counts do
+    up to a sampling error of ``sqrt(w (1 - w) / score_points)`` in the inlier share ``w``
+    (0.006 at 8192). The candidate with the most inliers (first one on ties) wins; its
+    inliers among all the points are refitted by :func:`refine_plane_svd` and the
+    inliers recomputed with the refined plane.
 
     Args:
         points: float ``(N, 3)`` camera-frame points, finite.
@@ -273,6 +282,7 @@ def fit_plane_ransac(
             ``max_angle_deg`` from ``+-normal_prior`` are discarded (e.g. the image's up,
             ``(0, -1, 0)``, to skip walls). Give both or neither.
         max_angle_deg: see ``normal_prior``.
+        score_points: the most points a candidate is scored on (None: every point).
 
     Returns:
         ``(plane, inliers)``: the refined :class:`Plane` (oriented towards the camera) and
@@ -297,8 +307,16 @@ def fit_plane_ransac(
     prior = None if normal_prior is None else _unit(normal_prior, "normal_prior")
     min_cosine = None if max_angle_deg is None else math.cos(math.radians(max_angle_deg))
     generator = _generator(rng)
+    if score_points is not None and score_points < 3:
+        raise ValueError(f"score_points must be >= 3 or None, got {score_points}")
+    scored = points
+    if score_points is not None and count > score_points:
+        scored = points[np.sort(generator.choice(count, size=score_points, replace=False))]
+    # candidates are ranked in float32, in batches that stay in the cache (5x faster than
+    # float64 in one pass); the winner's inliers are counted in float64
+    scored = scored.astype(np.float32)
 
-    batch = max(1, min(trials, _SCORE_BUDGET // count))
+    batch = max(1, min(trials, _SCORE_BUDGET // len(scored)))
     best_count, best_normal, best_offset = -1, None, 0.0
     done = 0
     while done < trials:
@@ -318,7 +336,8 @@ def fit_plane_ransac(
         if len(normals) == 0:
             continue
         offsets = -np.einsum("ij,ij->i", normals, anchors)
-        counts = (np.abs(points @ normals.T + offsets) < threshold_m).sum(axis=0)
+        distances = scored @ normals.T.astype(np.float32) + offsets.astype(np.float32)
+        counts = (np.abs(distances) < threshold_m).sum(axis=0)
         best = int(np.argmax(counts))
         if counts[best] > best_count:
             best_count, best_normal, best_offset = int(counts[best]), normals[best], offsets[best]
