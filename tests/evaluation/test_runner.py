@@ -172,6 +172,16 @@ def test_invalid_observation_stops_or_is_skipped(tmp_path, capsys):
         obs_id for obs_id in TEST_IDS if obs_id != "a3"]
     summary = json.loads((tmp_path / "skip" / "summary.json").read_text())
     assert summary["skipped_invalid"] == 1 and summary["n"] == len(TEST_IDS) - 1
+    # a second bad observation, this one missing a PNG (dropped while listing): both count
+    (next(root.rglob("obs_a1")) / "floor_map.png").unlink()
+    assert _run("evaluate", "--data", str(root), "--method", "all_floor", "--skip-invalid",
+                "--out", str(tmp_path / "skip2")) == 0
+    assert "2 invalid observations skipped" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "skip2" / "summary.json").read_text())
+    assert summary["skipped_invalid"] == 2 and summary["n"] == len(TEST_IDS) - 2
+    assert _run("predict", "--data", str(root), "--method", "all_floor", "--skip-invalid",
+                "--out", str(tmp_path / "pred")) == 0
+    assert "2 invalid skipped" in capsys.readouterr().out
 
 
 def test_packed_store_scores_like_the_release(release, tmp_path):

@@ -50,7 +50,8 @@ def predict(
         ood_sources=None if ood_sources is None else tuple(ood_sources))
     indices = subset_indices(len(observations), limit, every)
     count = len(indices)
-    written = existing = invalid = 0
+    written = existing = 0
+    invalid = len(getattr(observations, "errors", []))  # dropped while listing
     bar = tqdm(total=count, desc=f"predict {source.label}", unit="obs", disable=not progress)
     for start in range(0, count, batch_size):
         batch = []

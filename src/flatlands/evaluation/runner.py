@@ -246,7 +246,9 @@ def _score(observations: Any, indices: Sequence[int], source: SampleSource, out:
     """Score the batches of ``indices`` (resuming finished ones) and write the results."""
     count = len(indices)
     records: list[dict[str, Any]] = []
-    skipped: list[str] = []
+    # observations dropped while listing (a missing file): counted, though their split is
+    # unknown, as `validate` and `pack` count them
+    skipped: list[str] = [str(error) for error in getattr(observations, "errors", [])]
     starts = range(0, count, batch_size)
     bar = tqdm(total=count, desc=f"evaluate {source.label}", unit="obs", disable=not progress)
     for start in starts:
