@@ -524,6 +524,19 @@ def test_numeric_maps_read_as_binary() -> None:
         np.testing.assert_array_equal(result[key], expected[key])
 
 
+def test_a_probability_of_exactly_one_half_is_floor() -> None:
+    """SPEC: a probability map is floor where P >= 0.5, so 0.5 itself is floor."""
+    values = np.array([0.0, 0.4999, 0.5, 0.5001, 1.0])
+    np.testing.assert_array_equal(metrics.as_binary(values), [False, False, True, True, True])
+    np.testing.assert_array_equal(metrics.as_binary(torch.tensor(values, dtype=torch.float32)),
+                                  [False, False, True, True, True])
+    # scored: a half-probability sample over a floor cell is a hit
+    sample = np.full((1, 1, 1, 2), 0.5)
+    floor = np.array([[[True, False]]])
+    region = np.ones((1, 1, 2), dtype=bool)
+    assert metrics.fidelity(sample[:, 0], floor, region)["iou"][0] == 0.5
+
+
 def test_popcount_fallback_without_bitwise_count(monkeypatch: pytest.MonkeyPatch) -> None:
     samples, floor, eval_mask = random_batch(12, height=7, width=9)
     expected = metrics.stochastic(samples, floor, eval_mask)

@@ -30,7 +30,7 @@ HEIGHT_M, PITCH_DEG = 1.25, 15.0
 BOX_LO = np.array([-0.3, 2.2, 0.0])  # 0.6 x 0.6 x 0.7 m, centred 2.5 m ahead
 BOX_HI = np.array([0.3, 2.8, 0.7])
 MAX_RANGE_M = 12.0
-NYU = Path("/work/shared/data/rgbd/nyu")
+NYU = Path(__file__).resolve().parents[3] / "shared" / "data" / "rgbd" / "nyu"  # ../shared
 
 
 # ---------------------------------------------------------------- the ray caster

@@ -273,9 +273,12 @@ def test_data_histograms_writes_a_png(tmp_path):
     records.append({"ood": 0, "floor_prevalence": None, "difficulty": math.inf})
     image = opened(data_histograms(tmp_path / "hist.png", records, dpi=DPI))
     assert image.width > 400
-    # one group empty still draws
-    opened(data_histograms(tmp_path / "id_only.png", [r for r in records if not r["ood"]],
-                           dpi=DPI))
+    # one group empty still draws, its colour then only in the legends
+    id_only = opened(data_histograms(tmp_path / "id_only.png",
+                                     [r for r in records if not r["ood"]], dpi=DPI))
+    ood = figures.GROUP_COLOURS["OOD"]
+    assert colour_pixels(image, ood) > 5 * colour_pixels(id_only, ood)
+    assert colour_pixels(id_only, figures.GROUP_COLOURS["ID"]) > 200  # the ID bars
 
 
 def test_tier_proportions_writes_a_png(tmp_path):
@@ -350,9 +353,15 @@ def test_guidance_curve_writes_a_png(tmp_path):
                                         "OOD": {"iou_best": [None, None], "mes": [None, None],
                                                 "var": [None, None]}}}
             for s in (3, 0.5, 1, 2)]
-    opened(guidance_curve(tmp_path / "guidance.png", rows, dpi=DPI))
-    opened(guidance_curve(tmp_path / "steps.png", rows, parameter="steps", label="diffusion",
-                          dpi=DPI))
+    id_only = opened(guidance_curve(tmp_path / "guidance.png", rows, dpi=DPI))
+    # the OOD values are all missing: no OOD line (nor legend entry), the ID lines drawn
+    assert colour_pixels(id_only, figures.GROUP_COLOURS["OOD"]) == 0
+    assert colour_pixels(id_only, figures.GROUP_COLOURS["ID"]) > 100
+    with_ood = [{**row, "stochastic": {**row["stochastic"],
+                                       "OOD": row["stochastic"]["ID"]}} for row in rows]
+    both = opened(guidance_curve(tmp_path / "steps.png", with_ood, parameter="steps",
+                                 label="diffusion", dpi=DPI))
+    assert colour_pixels(both, figures.GROUP_COLOURS["OOD"]) > 100
     with pytest.raises(ValueError):
         guidance_curve(tmp_path / "x.png", rows, parameter="temperature", dpi=DPI)
 
