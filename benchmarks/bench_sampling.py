@@ -89,10 +89,12 @@ def latency(args: argparse.Namespace) -> None:
     print(f"{'method':<14} {'steps':>5} {'NFE':>4} {'NFE x K':>7} {'batched ms/obs':>15} "
           f"{'sequential ms/obs':>18} {'speed-up':>9} {'max |diff|':>10}")
     with tempfile.TemporaryDirectory() as scratch:
-        for name in args.methods:
+        for name, steps in [(name, steps) for name in args.methods
+                            for steps in (args.steps or [None])]:
             folder = load_or_initialise(name, args.runs, Path(scratch))
-            batched = create_method(name, folder, device="cpu", batch_size=args.observations)
-            sequential = create_method(name, folder, device="cpu", sequential=True)
+            batched = create_method(name, folder, device="cpu", batch_size=args.observations,
+                                    steps=steps)
+            sequential = create_method(name, folder, device="cpu", sequential=True, steps=steps)
             fast, fast_out = time_predict(batched, observed_floor, unobserved, args.samples)
             slow, slow_out = time_predict(sequential, observed_floor, unobserved, args.samples)
             difference = float(np.abs(fast_out - slow_out).max())
@@ -118,6 +120,7 @@ def quality(args: argparse.Namespace) -> None:
 
     if args.runs is None or args.data is None or args.out is None:
         raise SystemExit("quality needs --runs, --data and --out")
+    args.steps = args.steps or [5, 10, 25, 50]
     results: dict[str, list[dict]] = {}
     for name in args.methods:
         rows = sweep(args.data, name, str(args.runs / name), "steps", args.steps,
@@ -163,7 +166,9 @@ def main() -> None:
     parser.add_argument("--limit", type=int, default=None, help="quality: first N observations")
     parser.add_argument("--every", type=int, default=1, help="quality: every K-th observation")
     parser.add_argument("--batch-size", type=int, default=16, help="quality: batch")
-    parser.add_argument("--steps", type=int, nargs="+", default=[5, 10, 25, 50])
+    parser.add_argument("--steps", type=int, nargs="+", default=None,
+                        help="sampler steps: latency times each (default: the paper's); "
+                        "quality sweeps them (default: 5 10 25 50)")
     parser.add_argument("--out", type=Path, default=None, help="quality: output folder")
     args = parser.parse_args()
     if args.threads:
