@@ -150,6 +150,14 @@ def default_model(method: str, conditioning: str = "paper", zoo: Path | None = N
     return None
 
 
+def folder_or_shipped(value: str, zoo: Path | None = None) -> str:
+    """``value`` as given when it is a path that exists, else the folder of the shipped
+    model of that id, else ``value`` (for the loader to name as missing)."""
+    if Path(value).exists() or value not in {model.id for model in shipped_models(zoo)}:
+        return value
+    return str(model_by_id(value, zoo).folder)
+
+
 def model_by_id(model_id: str, zoo: Path | None = None) -> ShippedModel:
     """The shipped model ``model_id``.
 
@@ -301,6 +309,7 @@ __all__ = [
     "ShippedModel",
     "default_model",
     "describe",
+    "folder_or_shipped",
     "frame_default",
     "model_by_id",
     "render_card",

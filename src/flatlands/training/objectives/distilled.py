@@ -15,7 +15,6 @@ halving: each student step replaces two teacher steps by default).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import torch
 from torch import Tensor, nn
@@ -27,7 +26,7 @@ from flatlands.inference.residual import ResidualDenoiser
 from flatlands.sampling import EvidenceClamp, euler_solve, heun_solve, to_signal
 from flatlands.training.objective import masked_mse, register_objective
 from flatlands.training.objectives.generative import GenerativeObjective, GenerativeRecipe
-from flatlands.zoo import model_by_id, shipped_models
+from flatlands.zoo import folder_or_shipped
 
 TEACHER_FAMILY = "fm_residual"
 """The family a teacher must be."""
@@ -78,9 +77,7 @@ class DistilledResidualObjective(GenerativeObjective, DistilledResidualFamily):
         if not folder:
             raise ValueError("fm_residual_distilled learns from a trained fm_residual: give "
                              "it as --model teacher=FOLDER or a shipped id")
-        if not Path(folder).exists() and folder in {model.id for model in shipped_models()}:
-            folder = str(model_by_id(folder).folder)
-        return folder
+        return folder_or_shipped(folder)
 
     def teacher_network(self) -> ResidualDenoiser:
         """The teacher, loaded once, frozen and in eval mode.

@@ -11,7 +11,6 @@ updated; each step draws the OT path point ``r_t = (1 - t) z + t r_1`` of the re
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 from torch import Tensor, nn
 
@@ -23,7 +22,7 @@ from flatlands.inference.residual import (
 )
 from flatlands.training.objective import register_objective
 from flatlands.training.objectives.generative import FlowMatchingRecipe, GenerativeRecipe
-from flatlands.zoo import model_by_id, shipped_models
+from flatlands.zoo import folder_or_shipped
 
 
 @dataclass(frozen=True)
@@ -69,8 +68,7 @@ class ResidualFMObjective(FlowMatchingRecipe, ResidualFlowFamily):
         if not folder:
             raise ValueError("fm_residual samples around a trained U-Net: give its model "
                              "folder as --model mean_model=FOLDER")
-        if not Path(folder).exists() and folder in {model.id for model in shipped_models()}:
-            folder = str(model_by_id(folder).folder)
+        folder = folder_or_shipped(folder)
         try:
             loaded = load_model(folder)
         except FlatLandsDataError as error:
