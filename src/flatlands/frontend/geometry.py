@@ -174,8 +174,11 @@ def remove_statistical_outliers(
     if count < 3:
         return np.ones(count, dtype=bool)
     k = min(neighbours, count - 1)
-    # every core queries its share of the points (the answers do not depend on the split)
-    distances, _ = cKDTree(points).query(points, k=k + 1, workers=-1)
+    # a sliding-midpoint tree (no median balancing, no node compaction) builds in half the
+    # time and answers this query faster on a frame's points; every core queries its share
+    # (the answers depend on neither choice)
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    distances, _ = tree.query(points, k=k + 1, workers=-1)
     # column 0 is the point itself (distance 0; a duplicate point gives the same 0)
     mean_distance = distances[:, 1:].mean(axis=1)
     if rule == "depth":
