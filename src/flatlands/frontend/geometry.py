@@ -120,9 +120,13 @@ def voxel_downsample(points: np.ndarray, voxel_m: float = 0.015) -> np.ndarray:
     keys = np.floor(points / voxel_m).astype(np.int64)
     keys -= keys.min(axis=0)
     extent = keys.max(axis=0) + 1
-    if float(np.prod(extent.astype(np.float64))) < 2.0**62:
-        # one int64 key per voxel: much faster than a row-wise unique
-        _, inverse = np.unique(np.ravel_multi_index(keys.T, extent), return_inverse=True)
+    cells = float(np.prod(extent.astype(np.float64)))
+    if cells < 2.0**62:
+        # one integer key per voxel: much faster than a row-wise unique (int32 when the
+        # grid allows it: its sort is faster still, the order the same)
+        flat = np.ravel_multi_index(keys.T, extent)
+        _, inverse = np.unique(flat.astype(np.int32) if cells < 2.0**31 else flat,
+                               return_inverse=True)
     else:
         _, inverse = np.unique(keys, axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
