@@ -117,22 +117,23 @@ def voxel_downsample(points: np.ndarray, voxel_m: float = 0.015) -> np.ndarray:
         raise ValueError(f"voxel_m must be a number > 0, got {voxel_m}")
     if len(points) == 0:
         return points.copy()
-    keys = np.floor(points / voxel_m).astype(np.int64)
-    keys -= keys.min(axis=0)
-    extent = keys.max(axis=0) + 1
+    axes = np.ascontiguousarray(points.T)  # (3, N): every per-axis pass reads contiguously
+    keys = np.floor(axes / voxel_m).astype(np.int64)
+    keys -= keys.min(axis=1, keepdims=True)
+    extent = keys.max(axis=1) + 1
     cells = float(np.prod(extent.astype(np.float64)))
     if cells < 2.0**62:
         # one integer key per voxel: much faster than a row-wise unique (int32 when the
         # grid allows it: its sort is faster still, the order the same)
-        flat = np.ravel_multi_index(keys.T, extent)
+        flat = np.ravel_multi_index(tuple(keys), tuple(extent))
         _, inverse = np.unique(flat.astype(np.int32) if cells < 2.0**31 else flat,
                                return_inverse=True)
     else:
-        _, inverse = np.unique(keys, axis=0, return_inverse=True)
+        _, inverse = np.unique(keys.T, axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
     counts = np.bincount(inverse)
     sums = np.stack(
-        [np.bincount(inverse, weights=points[:, axis], minlength=len(counts))
+        [np.bincount(inverse, weights=axes[axis], minlength=len(counts))
          for axis in range(3)],
         axis=1,
     )
