@@ -23,8 +23,9 @@ from flatlands.workflows.ensemble import ENSEMBLE_METHOD, train_ensemble
 from flatlands.zoo import default_model
 
 MEAN_MODEL_FIELD = "mean_model"
-TEACHER_FIELD = "teacher"
 """The model field of a residual sampler that names its mean U-Net."""
+TEACHER_FIELD = "teacher"
+"""The model field of a distilled sampler that names its teacher."""
 
 _OVERRIDES: dict[str, str] = {
     "steps": "steps", "batch_size": "batch_size", "resolution": "resolution", "seed": "seed",

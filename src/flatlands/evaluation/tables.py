@@ -133,7 +133,6 @@ def _curve_cells(summary: dict[str, Any]) -> list[str]:
             *[pair(points[t]) for t in CURVE_THRESHOLDS], reach]
 
 
-
 def _sci(stat: Stat) -> str:
     return "–" if not np.isfinite(stat[0]) else f"{stat[0]:.2e}"
 
@@ -270,7 +269,7 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
             "P(floor) on M_eval pooled over every observation's cells: marking free each cell "
             "with P >= t, the share of marked cells truly floor (precision) and of truly "
             "floor cells marked (recall), as precision / recall; for a sampler P is the "
-            f"mean of its K samples, so P >= 1 is their agreement. The last column is the "
+            "mean of its K samples, so P >= 1 is their agreement. The last column is the "
             f"highest recall at precision >= {calibration.TARGET_PRECISION} (its t). ECE: "
             "expected calibration error of P over the bins of the reliability diagram.",
             ["Method", "K", "ECE ↓", *[f"t = {t}" for t in CURVE_THRESHOLDS],
