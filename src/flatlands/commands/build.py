@@ -52,6 +52,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="accepted observations per scene (default: 24)")
     parser.add_argument("--max-attempts", type=POSITIVE_INT, default=None,
                         help="camera poses tried per scene at most (default: 500)")
+    parser.add_argument("--extra-views", type=COUNT, default=None, metavar="N",
+                        help="multi-view evidence: unite each observation's view with those "
+                        "from N earlier poses behind the camera (0.5-2 m back, turned up to "
+                        "30 deg), as a moving robot's fused map has them (default: 0)")
     parser.add_argument("--supersampling", type=POSITIVE_INT, default=None,
                         help="synthesis supersampling factor s (default: 4)")
     parser.add_argument("--split-file", default=None, metavar="FILE",
@@ -75,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
                         for name, value in PROFILES[args.profile].items()})
     synthesis = {name: value for name, value in (
         ("per_scene", args.per_scene), ("max_attempts", args.max_attempts),
-        ("supersampling", args.supersampling)) if value is not None}
+        ("supersampling", args.supersampling), ("extra_views", args.extra_views))
+        if value is not None}
     config = BuildConfig(
         kind=args.kind, path=args.path, scenes=args.scenes, seed=args.seed,
         source=args.source_name, ood_sources=tuple(args.ood_source), source_options=options,

@@ -91,6 +91,9 @@ class SynthesisConfig:
             poses that pass acceptance; curation and the r_cond filter then drop some of
             them. ``True``: only observations that pass every stage, so each scene gives
             ``per_scene`` releasable observations when ``max_attempts`` allows.
+        extra_views: multi-view evidence: this many earlier camera poses per observation
+            (behind the camera, :func:`flatlands.synthesis.multiview.earlier_poses`) whose
+            views are united with its own into O (0: one view, the paper's data).
     """
 
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -108,12 +111,15 @@ class SynthesisConfig:
     min_observed_floor_cells: int = 50
     min_r_cond: float = RELEASE_MIN_R_COND
     count_after_filters: bool = False
+    extra_views: int = 0
 
     def __post_init__(self) -> None:
         # a JSON round trip gives a list; keep the field hashable and comparable
         object.__setattr__(self, "camera_cell", tuple(int(v) for v in self.camera_cell))
         if isinstance(self.camera, dict):
             object.__setattr__(self, "camera", CameraConfig(**self.camera))
+        if self.extra_views < 0:
+            raise ValueError(f"extra_views must be >= 0, got {self.extra_views}")
         if self.supersampling < 1 or self.grid_size < 1 or self.headings < 1:
             raise ValueError("supersampling, grid_size and headings must be >= 1")
         if not (self.cells_per_metre > 0 and self.candidate_spacing_m > 0):
@@ -140,9 +146,13 @@ class SynthesisConfig:
         return ((self.camera_cell[0] + 0.5) * s, (self.camera_cell[1] + 0.5) * s)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable form; ``SynthesisConfig(**config.to_dict())`` rebuilds it."""
+        """JSON-serialisable form; ``SynthesisConfig(**config.to_dict())`` rebuilds it.
+        ``extra_views`` appears only when used, so one-view builds record what they always
+        did (and resume)."""
         values = asdict(self)
         values["camera_cell"] = list(self.camera_cell)
+        if not values["extra_views"]:
+            del values["extra_views"]
         return values
 
 

@@ -24,7 +24,7 @@ some of those, as in the paper (24 synthesised per scene, 64 % kept by the filte
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,6 +37,7 @@ from flatlands.quantities import r_cond
 from flatlands.scenes.scene import BEVScene
 from flatlands.synthesis.camera import CameraPose, sample_poses
 from flatlands.synthesis.config import SynthesisConfig
+from flatlands.synthesis.multiview import earlier_poses, extra_observed
 from flatlands.synthesis.visibility import viewshed
 
 REJECTION_RULES: dict[str, tuple[str, ...]] = {
@@ -191,7 +192,8 @@ def _metadata(scene: BEVScene, pose: CameraPose, config: SynthesisConfig, obs_id
 
 
 def synthesize(scene: BEVScene, pose: CameraPose, config: SynthesisConfig, *, obs_id: str,
-               original_obs_id: str | None = None) -> Observation | Rejection:
+               original_obs_id: str | None = None,
+               extra_poses: Sequence[CameraPose] = ()) -> Observation | Rejection:
     """Make the observation of ``scene`` from ``pose``, or say why there is none.
 
     Args:
@@ -200,6 +202,8 @@ def synthesize(scene: BEVScene, pose: CameraPose, config: SynthesisConfig, *, ob
         config: synthesis configuration.
         obs_id: the observation's id (its release folder name without ``obs_``).
         original_obs_id: the observation's name within its scene (``obs_003``).
+        extra_poses: earlier camera poses whose views join this one's in O (multi-view
+            evidence, :mod:`flatlands.synthesis.multiview`); recorded in the metadata.
 
     Returns:
         an :class:`Observation` with canonical ``(grid_size, grid_size)`` bool maps, full
@@ -217,6 +221,8 @@ def synthesize(scene: BEVScene, pose: CameraPose, config: SynthesisConfig, *, ob
 
     observed_fine = viewshed(height_fine, valid_fine, config.canvas_cell_m,
                              config.canvas_camera_rc, config.camera)
+    if extra_poses:
+        observed_fine |= extra_observed(scene, pose, extra_poses, config)
     # SPEC §2 order (as Observation.pooled): V, F*, O pooled; F* &= V; O &= V; ...
     observed = pool_binary(observed_fine, s) & valid
     observed_floor = floor & observed
@@ -239,9 +245,14 @@ def synthesize(scene: BEVScene, pose: CameraPose, config: SynthesisConfig, *, ob
 
     maps = {"floor": floor, "valid": valid, "observed_floor": observed_floor,
             "unobserved": unobserved}
+    metadata = _metadata(scene, pose, config, obs_id, original_obs_id, maps)
+    if extra_poses:
+        metadata.setdefault("observation", {})["extra_views"] = [
+            {"camera_floor_position_m": [other.x_m, other.y_m],
+             "heading_deg": other.heading_deg} for other in extra_poses]
     return Observation(
         obs_id=obs_id, **maps,
-        metadata=_metadata(scene, pose, config, obs_id, original_obs_id, maps),
+        metadata=metadata,
         split=None, source=canonical_source(scene.metadata.source),
     )
 
@@ -275,12 +286,17 @@ def observe_scene(scene: BEVScene, config: SynthesisConfig, seed: int, *,
     observations: list[Observation] = []
     target = "kept" if config.count_after_filters else "accepted"
     poses = sample_poses(scene, config, np.random.default_rng(seed))
+    # the earlier poses of multi-view evidence come from a stream of their own, so a
+    # one-view build draws exactly the poses it always drew
+    earlier = np.random.default_rng([seed, 1])
     while counts["attempts"] < config.max_attempts and counts[target] < config.per_scene:
         pose = next(poses)
         counts["attempts"] += 1
         index = len(observations)
+        extra = (earlier_poses(scene, pose, config.extra_views, earlier)
+                 if config.extra_views else [])
         result = synthesize(scene, pose, config, obs_id=make_id(index),
-                            original_obs_id=f"obs_{index:03d}")
+                            original_obs_id=f"obs_{index:03d}", extra_poses=extra)
         if isinstance(result, Rejection):
             counts[f"rejected.{result.stage}"] += 1
             counts[result.key] += 1
