@@ -22,7 +22,7 @@ from torch import Tensor, nn
 from flatlands.errors import FlatLandsDataError
 from flatlands.inference.distilled import DistilledResidualFamily
 from flatlands.inference.model_folder import load_model
-from flatlands.inference.residual import ResidualDenoiser
+from flatlands.inference.residual import ResidualDenoiser, ResidualFMConfig
 from flatlands.sampling import EvidenceClamp, euler_solve, heun_solve, to_signal
 from flatlands.training.objective import masked_mse, register_objective
 from flatlands.training.objectives.generative import GenerativeObjective, GenerativeRecipe
@@ -158,11 +158,10 @@ class DistilledResidualObjective(GenerativeObjective, DistilledResidualFamily):
         return masked_mse(generator(signal, time, condition), target, batch["eval_mask"])
 
 
-def _plain(config: object) -> object:
-    """A residual config with gradient checkpointing (a training switch) off."""
-    network = replace(config.network, gradient_checkpointing=False)  # type: ignore[attr-defined]
-    mean = replace(config.mean, gradient_checkpointing=False)  # type: ignore[attr-defined]
-    return replace(config, network=network, mean=mean)  # type: ignore[type-var]
+def _plain(config: ResidualFMConfig) -> ResidualFMConfig:
+    """``config`` with gradient checkpointing (a training switch) off in both networks."""
+    return replace(config, network=replace(config.network, gradient_checkpointing=False),
+                   mean=replace(config.mean, gradient_checkpointing=False))
 
 
 __all__ = ["TEACHER_FAMILY", "DistillationRecipe", "DistilledResidualObjective"]
