@@ -79,7 +79,7 @@ def stack_evidence(observations: Sequence[Observation]) -> dict[str, np.ndarray]
     }
 
 
-def floor_probability(samples: np.ndarray, probability: np.ndarray | None) -> np.ndarray:
+def method_probability(samples: np.ndarray, probability: np.ndarray | None) -> np.ndarray:
     """P(floor) ``(N, H, W)``: ``probability`` when the method gives one, else the mean of the
     samples ``(N, K, H, W)`` as float32 (as the methods give it, so that scoring saved
     predictions gives what scoring the method did)."""
@@ -99,7 +99,7 @@ def free_calibration(samples: np.ndarray, probability: np.ndarray | None, floor:
         samples: bool ``(N, K, H, W)``; probability: float ``(N, H, W)`` P(floor), or None
             for the samples' mean.
     """
-    p = floor_probability(samples, probability)
+    p = method_probability(samples, probability)
     marked = p >= threshold
     if samples.shape[1] > 1:
         marked &= samples.all(axis=1)
@@ -142,7 +142,7 @@ def score_batch(
         samples, maps["floor"], maps["unobserved"], radius=BOUNDARY_RADIUS
     )
     ratio = r_cond(maps["observed_floor"], maps["floor"])
-    p_floor = floor_probability(samples, probability)
+    p_floor = method_probability(samples, probability)
     prevalence = floor_prevalence(maps["floor"], region)
     values = {
         "r_cond": ratio,

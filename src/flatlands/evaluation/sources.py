@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.scoring import method_probability
 from flatlands.methods import (
     CompletionMethod,
     create_method,
@@ -75,7 +76,7 @@ class MethodSamples:
         seeds = [observation_seed(self.seed, obs.obs_id) for obs in observations]
         if not hasattr(self.method, "complete_with_probability"):  # a duck-typed method
             samples = self.method.complete(observed_floor, unobserved, self.samples, seeds)
-            return samples, samples.mean(axis=1, dtype=np.float64).astype(np.float32)
+            return samples, method_probability(samples, None)
         return self.method.complete_with_probability(observed_floor, unobserved, self.samples,
                                                      seeds)
 

@@ -16,6 +16,7 @@ import torch
 from torch import Tensor
 
 from flatlands.sampling.clamping import EvidenceClamp
+from flatlands.sampling.grid import step_times
 
 
 @torch.no_grad()
@@ -39,18 +40,12 @@ def heun_solve(
     Returns:
         x(t1), float ``(B, C, h, w)``.
     """
-    if steps < 1:
-        raise ValueError(f"Heun steps must be >= 1, got {steps}")
-    begin, end = float(span[0]), float(span[1])
-    if not 0.0 <= begin < end <= 1.0:
-        raise ValueError(f"span must satisfy 0 <= t0 < t1 <= 1, got {span}")
+    pairs = step_times(steps, span, "Heun")
     signal = start.float()
     batch = signal.shape[0]
     if clamp is not None:
-        signal = clamp.flow(signal, begin)
-    times = torch.linspace(begin, end, steps + 1, dtype=torch.float64)
-    for index in range(steps):
-        now, after = float(times[index]), float(times[index + 1])
+        signal = clamp.flow(signal, pairs[0][0])
+    for now, after in pairs:
         size = after - now
         first = velocity(signal, torch.full((batch,), now, device=signal.device)).float()
         predicted = signal + size * first
