@@ -34,6 +34,14 @@ def test_atomic_json_converts_numpy_and_paths(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == [path]  # no temporary file left
 
 
+def test_atomic_files_are_as_readable_as_plain_ones(tmp_path: Path) -> None:
+    """An atomic write ends with a plain ``open()``'s permissions, not mkstemp's 0600."""
+    (tmp_path / "plain.txt").write_text("x")
+    expected = (tmp_path / "plain.txt").stat().st_mode & 0o777
+    written = files.atomic_write_text(tmp_path / "atomic.txt", "x")
+    assert written.stat().st_mode & 0o777 == expected == files.FILE_MODE
+
+
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path: Path) -> None:
     path = tmp_path / "a.txt"
     path.write_text("old")

@@ -45,11 +45,31 @@ MISSING_CELL = "–"
 # --------------------------------------------------------------------------- files
 
 
+def _current_umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+FILE_MODE = 0o666 & ~_current_umask()
+"""Permissions of a written file: what ``open()`` gives under the process's umask (read at
+import), not ``tempfile.mkstemp``'s private 0600."""
+
+
+def temporary_file(folder: str | Path, prefix: str, suffix: str = ".tmp") -> tuple[int, Path]:
+    """A new temporary file in ``folder`` for an atomic write: ``(descriptor, path)``, with
+    the permissions of an ordinary file (:data:`FILE_MODE`), so that what is moved into place
+    is as readable as a file written directly."""
+    handle, name = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=folder)
+    os.fchmod(handle, FILE_MODE)
+    return handle, Path(name)
+
+
 def atomic_write(path: str | Path, write: Callable[[IO[bytes]], None]) -> Path:
     """Call ``write(handle)`` on a temporary file beside ``path``, then move it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    handle, temporary = temporary_file(path.parent, prefix=f".{path.name}.")
     try:
         with os.fdopen(handle, "wb") as stream:
             write(stream)
@@ -57,7 +77,7 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], None]) -> Path:
             os.fsync(stream.fileno())
         os.replace(temporary, path)
     except BaseException:
-        Path(temporary).unlink(missing_ok=True)
+        temporary.unlink(missing_ok=True)
         raise
     return path
 

@@ -4,6 +4,7 @@ import json
 import pickle
 import struct
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,6 +104,13 @@ def test_round_trip_is_exact_and_keeps_order(packed, observations):
     assert_same(store[-1], observations[-1])
     assert [obs.obs_id for obs in store[1:3]] == ["b1", "c2"]
     assert store.errors == []
+
+
+def test_store_files_are_as_readable_as_plain_ones(packed, tmp_path):
+    """The store's files (written through mkstemp) get a plain ``open()``'s permissions."""
+    (tmp_path / "plain").write_bytes(b"")
+    expected = (tmp_path / "plain").stat().st_mode & 0o777
+    assert {path.stat().st_mode & 0o777 for path in Path(packed).iterdir()} == {expected}
 
 
 def test_manifest_counts_and_files(packed):

@@ -20,7 +20,6 @@ import hashlib
 import io
 import logging
 import os
-import tempfile
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -31,6 +30,7 @@ import torch
 from torch import Tensor, nn
 
 from flatlands.errors import FlatLandsDataError
+from flatlands.files import temporary_file
 from flatlands.inference import RUNTIMES
 from flatlands.inference.deterministic import SigmoidFamily
 from flatlands.inference.generative import SamplerFamily
@@ -103,8 +103,7 @@ def export_network(module: nn.Module, example: Sequence[Tensor], input_names: Se
     path.parent.mkdir(parents=True, exist_ok=True)
     batch = torch.export.Dim("batch")
     shapes = tuple({0: batch} for _ in example)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
-                                         suffix=".tmp")
+    handle, temporary = temporary_file(path.parent, prefix=f".{path.name}.")
     os.close(handle)
     exporter_log = logging.getLogger("torch.onnx")
     level = exporter_log.level

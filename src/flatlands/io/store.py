@@ -55,7 +55,6 @@ import operator
 import os
 import re
 import struct
-import tempfile
 import uuid
 import zlib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -68,7 +67,7 @@ from tqdm import tqdm
 
 from flatlands import __version__
 from flatlands.errors import FlatLandsDataError, InvariantError
-from flatlands.files import atomic_write_text, json_default
+from flatlands.files import atomic_write_text, json_default, temporary_file
 from flatlands.io.release import (
     SPLITS,
     Release,
@@ -289,9 +288,8 @@ class _SplitWriter:
     sources: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        handle, name = tempfile.mkstemp(dir=self.folder, prefix=f".{self.key}.",
-                                        suffix=_TEMP_SUFFIX)
-        self.temp_path = Path(name)
+        handle, self.temp_path = temporary_file(self.folder, prefix=f".{self.key}.",
+                                                suffix=_TEMP_SUFFIX)
         self.file = os.fdopen(handle, "wb")
         self.file.write(bytes(_HEADER.size))
         self.offsets.append(_HEADER.size)
