@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# README "Free-space calibration": free precision / recall at the default rule and the
+# free-space curve of the shipped U-Net, PConv-UNet and fm_residual (K = 4, Heun 5 and
+# Euler 1) against All-Floor on KTH and the procedural test split, open conditioning
+# (the curve and the reliability diagram are in each evaluation's tables.md; flatlands
+# report draws them). Needs the shared real maps.
+#
+#   benchmarks/reproduce/calibration.sh [--full] [--work DIR] [--shared DIR]
+#
+# Small (default): a 100-scene build, every 4th observation of each. --full: the card's
+# build, every 8th procedural test and every 2nd KTH observation (127 and 125).
+source "$(dirname "$0")/common.sh"
+procedural_store
+real_maps
+EVERY_PROC=$([ $FULL = 1 ] && echo 8 || echo 4)
+EVERY_KTH=$([ $FULL = 1 ] && echo 2 || echo 4)
+OUT=$WORK/evals/calibration
+for set in proc kth; do
+  data=$([ $set = proc ] && echo "$PROC_STORE" || echo "$KTH")
+  split=$([ $set = proc ] && echo test || echo all)
+  every=$([ $set = proc ] && echo "$EVERY_PROC" || echo "$EVERY_KTH")
+  for method in all_floor unet pconv_unet fm_residual; do
+    echo "evaluating $method on $set"
+    flatlands evaluate --data "$data" --split $split --every "$every" --method $method -K 4 \
+      --conditioning open --quiet --out "$OUT/$method/$set" >/dev/null
+  done
+  flatlands evaluate --data "$data" --split $split --every "$every" --method fm_residual \
+    --solver euler --steps 1 -K 4 --conditioning open --quiet \
+    --out "$OUT/fm_residual-euler-1/$set" >/dev/null
+done
+for metric in free_precision free_recall; do
+  echo "== $metric (cells marked free at P(floor) >= 0.8 with the samples agreeing)"
+  python "$HERE/table.py" --metric $metric --column "KTH=$OUT/{method}/kth" \
+    --column "procedural=$OUT/{method}/proc" \
+    --methods all_floor unet pconv_unet fm_residual fm_residual-euler-1
+done
+for method in all_floor unet pconv_unet fm_residual fm_residual-euler-1; do
+  for set in kth proc; do
+    echo "== $method on $set: the free-space curve"
+    sed -n '/^## Free-space curve/,/^## /p' "$OUT/$method/$set/tables.md" | sed '$d'
+  done
+done
