@@ -30,7 +30,7 @@ procedural_store() {
   if [ ! -f "$PROC_STORE/manifest.json" ]; then
     flatlands build --from procedural --scenes "$scenes" --seed 0 --workers 2 --quiet \
       --out "$WORK/data/proc_$scenes"
-    flatlands pack "$WORK/data/proc_$scenes" "$PROC_STORE"
+    flatlands pack --quiet "$WORK/data/proc_$scenes" "$PROC_STORE"
   fi
 }
 
