@@ -136,3 +136,19 @@ def test_layouts_cover_tiers_and_hard_subset():
     assert any(r > 0.2 for r, _ in ratios)
     assert any(0.1 <= r <= 0.2 for r, _ in ratios)
     assert any(r <= 0.2 and p < 0.5 for r, p in ratios)
+
+
+def test_an_empty_split_says_which_splits_the_data_has(tmp_path, capsys):
+    """A small build can put every scene in train: the error counts the splits it has and
+    names --split all."""
+    from flatlands.io.release import write_release
+
+    train_only = [_observation(layout) for layout in LAYOUTS if layout[1] == "train"]
+    write_release(train_only, tmp_path / "release")
+    argv = ["evaluate", "--data", str(tmp_path / "release"), "--method", "all_floor",
+            "--out", str(tmp_path / "out"), "--quiet"]
+    assert main(argv) == 2
+    error = capsys.readouterr().err
+    assert f"no observations to evaluate (split 'test'); it has {len(train_only)} in train: " \
+           "--split all scores every split" in error
+    assert main([*argv, "--split", "all"]) == 0

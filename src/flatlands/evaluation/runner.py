@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import shutil
 import sys
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -122,6 +123,20 @@ def subset_indices(total: int, limit: int | None, every: int) -> list[int]:
     return list(range(0, total, every))[:limit]
 
 
+def _nothing_to_evaluate(data: str | Path, split: str | None, skip_invalid: bool) -> str:
+    """Why a run has no observations, with the splits the data does have (a small build
+    can put every scene in train) and how to score them."""
+    rule = f"no observations to evaluate (split {split!r})"
+    if split is None:
+        return rule
+    entries = open_observations(data, split=None, skip_invalid=skip_invalid).entries
+    counts = Counter(str(entry.split or "unsplit") for entry in entries)
+    if not counts:
+        return rule
+    held = ", ".join(f"{counts[name]} in {name}" for name in sorted(counts))
+    return f"{rule}; it has {held}: --split all scores every split"
+
+
 def evaluate(
     data: str | Path,
     source: SampleSource,
@@ -171,7 +186,7 @@ def evaluate(
     indices = subset_indices(len(observations), limit, every)
     count = len(indices)
     if count == 0:
-        raise FlatLandsDataError(data, f"no observations to evaluate (split {split!r})")
+        raise FlatLandsDataError(data, _nothing_to_evaluate(data, split, skip_invalid))
     _warn_unmatched(source, observations, data)
     settings = {"data": str(Path(data).resolve()), "split": split, "limit": limit,
                 "batch_size": batch_size, "ood_sources": list(observations.ood_sources),
