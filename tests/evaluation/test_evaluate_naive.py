@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from flatlands.cli import main
+from flatlands.io.release import write_release
 from flatlands.methods import observation_seed
 from flatlands.observation import Observation
 
@@ -141,8 +142,6 @@ def test_layouts_cover_tiers_and_hard_subset():
 def test_an_empty_split_says_which_splits_the_data_has(tmp_path, capsys):
     """A small build can put every scene in train: the error counts the splits it has and
     names --split all."""
-    from flatlands.io.release import write_release
-
     train_only = [_observation(layout) for layout in LAYOUTS if layout[1] == "train"]
     write_release(train_only, tmp_path / "release")
     argv = ["evaluate", "--data", str(tmp_path / "release"), "--method", "all_floor",
