@@ -42,6 +42,16 @@ def test_atomic_files_are_as_readable_as_plain_ones(tmp_path: Path) -> None:
     assert written.stat().st_mode & 0o777 == expected == files.FILE_MODE
 
 
+def test_an_atomic_folders_files_are_as_readable_as_plain_ones(tmp_path: Path) -> None:
+    """A writer that leaves a private file (as safetensors' save_file does) is evened out."""
+    def private(path: Path) -> None:
+        path.write_text("x")
+        path.chmod(0o600)
+
+    folder = write_folder_atomic(tmp_path / "folder", {"a.bin": private})
+    assert (folder / "a.bin").stat().st_mode & 0o777 == files.FILE_MODE
+
+
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path: Path) -> None:
     path = tmp_path / "a.txt"
     path.write_text("old")

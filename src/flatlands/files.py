@@ -145,17 +145,21 @@ def partial_folders(target: str | Path) -> list[Path]:
     return sorted(target.parent.glob(f".{target.name}.{PARTIAL_TAG}-*"))
 
 
-def _fsync_tree(folder: Path) -> None:
+def _settle_tree(folder: Path) -> None:
+    """fsync every file under ``folder`` and give it :data:`FILE_MODE` (a writer such as
+    safetensors' ``save_file`` may leave a private 0600 file)."""
     for path in sorted(folder.rglob("*")):
         if path.is_file():
             with open(path, "rb") as stream:
+                os.fchmod(stream.fileno(), FILE_MODE)
                 os.fsync(stream.fileno())
 
 
 def commit_folder(staging: Path, target: Path) -> Path:
     """Make the finished folder ``staging`` visible as ``target`` (module doc): its files
-    are fsynced, an existing ``target`` is retired, and put back if the rename fails."""
-    _fsync_tree(staging)
+    are fsynced and readable as plain files, an existing ``target`` is retired, and put
+    back if the rename fails."""
+    _settle_tree(staging)
     if not target.exists():
         os.replace(staging, target)
         return target
