@@ -6,10 +6,12 @@
 #
 #   benchmarks/reproduce/zoo.sh [--full] [--work DIR] [--shared DIR]
 #
-# Small (default): a 100-scene procedural build, every 4th observation of each set, one
-# table (about 20 minutes on 2 cores). --full: the card's 1000-scene build; the
-# deterministic methods on the full sets, the samplers (K = 4, their default settings) with
-# All-Floor and the U-Net on every 16th procedural and every 4th KTH and IPA observation.
+# Small (default): a 100-scene procedural build, every 4th observation of each set (the
+# 50-step samplers: 4 of each), about 20 minutes on 2 cores and 15 more per 50-step sampler. --full: the
+# card's 1000-scene build; the deterministic methods on the full sets; the samplers (K = 4,
+# their default settings) with All-Floor and the U-Net on the card's subsets: the residual
+# samplers on every 8th procedural test, every 2nd KTH and every IPA observation, the
+# 50-step samplers (about 45 s per observation here) on every 32nd, 8th and 8th.
 source "$(dirname "$0")/common.sh"
 procedural_store
 real_maps
@@ -52,11 +54,15 @@ show() {
 }
 
 if [ $FULL = 0 ]; then
-  score small 4 4 4 $DETERMINISTIC $SAMPLERS
-  show small $DETERMINISTIC $SAMPLERS
+  score small 4 4 4 $DETERMINISTIC uniform_random fm_residual fm_residual_distilled
+  score small-fifty-step 32 64 32 all_floor unet lama_ensemble diffusion flow_matching fm_xattn
+  show small $DETERMINISTIC uniform_random fm_residual fm_residual_distilled
+  show small-fifty-step all_floor unet lama_ensemble diffusion flow_matching fm_xattn
 else
   score full 1 1 1 $DETERMINISTIC
-  score samplers 16 4 4 all_floor unet $SAMPLERS
+  score residual 8 2 1 all_floor unet uniform_random fm_residual fm_residual_distilled
+  score fifty-step 32 8 8 all_floor unet lama_ensemble diffusion flow_matching fm_xattn
   show full $DETERMINISTIC
-  show samplers all_floor unet $SAMPLERS
+  show residual all_floor unet uniform_random fm_residual fm_residual_distilled
+  show fifty-step all_floor unet lama_ensemble diffusion flow_matching fm_xattn
 fi
