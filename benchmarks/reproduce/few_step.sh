@@ -20,14 +20,12 @@ run() {  # run NAME METHOD [OPTIONS...]
 }
 run all_floor all_floor
 run unet unet
+names="all_floor unet"
 for setting in euler:1 euler:2 heun:1 euler:4 heun:2 heun:4 heun:5 heun:25; do
   run "fm_residual-${setting/:/-}" fm_residual --solver "${setting%%:*}" --steps "${setting##*:}"
+  names="$names fm_residual-${setting/:/-}"
 done
 run fm_residual_distilled fm_residual_distilled
-names="all_floor unet"
-for setting in euler-1 euler-2 heun-1 euler-4 heun-2 heun-4 heun-5 heun-25; do
-  names="$names fm_residual-$setting"
-done
 names="$names fm_residual_distilled"
 for metric in iou iou_best mes; do
   echo "== $metric"

@@ -16,7 +16,6 @@ source "$(dirname "$0")/common.sh"
 procedural_store
 real_maps
 DETERMINISTIC="all_obstacle all_floor nn_propagation unet pconv_unet lama"
-SAMPLERS="uniform_random lama_ensemble diffusion flow_matching fm_xattn fm_residual fm_residual_distilled"
 
 # score TAG EVERY_PROC EVERY_KTH EVERY_IPA METHOD...: evaluations into $WORK/evals/TAG
 score() {
