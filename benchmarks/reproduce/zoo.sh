@@ -8,10 +8,11 @@
 #
 # Small (default): a 100-scene procedural build, every 4th observation of each set (the
 # 50-step samplers: 4 of each), about 20 minutes on 2 cores and 15 more per 50-step
-# sampler. --full: the card's 1000-scene build; the deterministic methods on the full sets; the samplers (K = 4,
-# their default settings) with All-Floor and the U-Net on the card's subsets: the residual
-# samplers on every 8th procedural test, every 2nd KTH and every IPA observation, the
-# 50-step samplers (about 45 s per observation here) on every 32nd, 8th and 8th.
+# sampler. --full: the card's 1000-scene build; the deterministic methods on the full
+# sets; the samplers (K = 4, their default settings) with All-Floor and the U-Net on the
+# card's subsets: the residual samplers on every 8th procedural test, every 2nd KTH and
+# every IPA observation, the 50-step samplers (about 45 s per observation here) on every
+# 32nd, 8th and 8th.
 source "$(dirname "$0")/common.sh"
 procedural_store
 real_maps
