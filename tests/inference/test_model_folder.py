@@ -84,3 +84,8 @@ def test_a_sampler_folder_keeps_one_flat_model_object_and_inference_reads_its_ne
     assert set(loaded.modules) == {"generator"}  # the average; "online" is training's
     again = DiffusionObjective.from_saved(model)
     assert again.recipe == objective.recipe and again.model_config == objective.model_config
+    # a velocity-trained model says so, and loads as one
+    velocity = DiffusionObjective(DiffusionConfig(network, timesteps=500, prediction="v"))
+    folder = save_model(tmp_path / "velocity", velocity, velocity.build_modules(), resolution=16)
+    assert json.loads((folder / CONFIG_FILE).read_text())["model"]["prediction"] == "v"
+    assert load_model(folder).family.model_config.prediction == "v"

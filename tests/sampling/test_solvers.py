@@ -45,6 +45,34 @@ def test_ddim_with_the_optimal_denoiser_of_one_example_returns_that_example(step
     assert counted.calls == steps  # one evaluation per DDIM step
 
 
+def optimal_velocity_prediction(example: torch.Tensor, alpha_bar: torch.Tensor):
+    """The exact v = sqrt(a) eps - sqrt(1 - a) x* of a data set holding only ``example``."""
+    noise_of = optimal_noise_prediction(example, alpha_bar)
+
+    def predict(signal: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+        step = torch.round(time * alpha_bar.shape[0]).long()
+        a = alpha_bar[step][:, None, None, None]
+        return a.sqrt() * noise_of(signal, time) - (1 - a).sqrt() * example.double()
+
+    return predict
+
+
+@pytest.mark.parametrize("steps", [1, 5, 50])
+def test_ddim_on_the_optimal_velocity_of_one_example_returns_that_example(steps):
+    example = _one_example(3)
+    alpha_bar = CosineSchedule(1000).alpha_bar()
+    noise = torch.randn(example.shape, generator=torch.Generator().manual_seed(4))
+    predict = optimal_velocity_prediction(example, alpha_bar)
+    result = ddim_sample(predict, noise, alpha_bar, ddim_timesteps(1000, steps),
+                         prediction="v")
+    torch.testing.assert_close(result, example, atol=1e-4, rtol=0)
+    if steps == 1:  # read as a noise prediction, the one step from T - 1 lands elsewhere
+        wrong = ddim_sample(predict, noise, alpha_bar, ddim_timesteps(1000, steps))
+        assert float((wrong - example).abs().max()) > 0.5
+    with pytest.raises(ValueError, match="prediction"):
+        ddim_sample(predict, noise, alpha_bar, ddim_timesteps(1000, steps), prediction="x0")
+
+
 def test_one_ddim_step_is_the_hand_worked_update():
     alpha_bar = torch.tensor([0.9, 0.5, 0.2], dtype=torch.float64)
     signal = torch.tensor([[[[0.3]]]])

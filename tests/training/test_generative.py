@@ -65,6 +65,22 @@ def test_diffusion_pair_is_the_forward_process_with_noise_target():
     assert torch.equal(target, noise)
 
 
+def test_velocity_diffusion_pair_has_the_velocity_target_of_its_forward_process():
+    objective = DiffusionObjective(DiffusionConfig(DenoiserUNetConfig(**TINY), prediction="v"))
+    clean = torch.where(torch.rand(5, 1, 4, 4) > 0.5, 1.0, -1.0)
+    noise = torch.randn_like(clean)
+    signal, time, target = objective.training_pair(clean, noise)
+    a = objective.alpha_bar[torch.round(time * 1000).long()].float()[:, None, None, None]
+    torch.testing.assert_close(signal, a.sqrt() * clean + (1 - a).sqrt() * noise)
+    torch.testing.assert_close(target, a.sqrt() * noise - (1 - a).sqrt() * clean)
+    # v and x_t give back both ends:
+    # eps = sqrt(a) v + sqrt(1-a) x_t and x_0 = sqrt(a) x_t - sqrt(1-a) v
+    torch.testing.assert_close(a.sqrt() * target + (1 - a).sqrt() * signal, noise)
+    torch.testing.assert_close(a.sqrt() * signal - (1 - a).sqrt() * target, clean)
+    with pytest.raises(ValueError, match="prediction"):
+        DiffusionConfig(DenoiserUNetConfig(**TINY), prediction="x0")
+
+
 class Recorder(nn.Module):
     """A 'network' that records its condition input; one parameter so AdamW has work."""
 

@@ -30,6 +30,7 @@ from flatlands.inference.family import (
 )
 from flatlands.networks.denoiser import DenoiserUNet, DenoiserUNetConfig, FMXAttnConfig
 from flatlands.sampling import (
+    PREDICTIONS,
     CosineSchedule,
     EvidenceClamp,
     classifier_free_guidance,
@@ -45,24 +46,31 @@ VALIDATION_NOISE_SEED = 0
 """Validation draws its single sample from this fixed noise, so scores compare across steps."""
 
 
-SCHEDULE_FIELDS: tuple[str, ...] = ("timesteps", "schedule_offset")
-"""The keys under which a diffusion model's schedule is saved beside its network's fields."""
+PROCESS_FIELDS: tuple[str, ...] = ("timesteps", "schedule_offset", "prediction")
+"""The keys under which a diffusion model's noise process (schedule and prediction target)
+is saved beside its network's fields (``prediction`` only when it is not the paper's)."""
 
 
 @dataclass(frozen=True)
 class DiffusionConfig:
     """A diffusion model: its denoiser network and the DDPM noise schedule it learned, both
-    needed to sample. Saved flat (the network's fields, ``timesteps``, ``schedule_offset``).
+    needed to sample. Saved flat (the network's fields, ``timesteps``, ``schedule_offset``
+    and, when it is not the paper's, ``prediction``).
 
     Attributes:
         network: the denoiser's architecture.
         timesteps: T of the cosine schedule (1000 in the paper).
         schedule_offset: the cosine schedule's s (0.008).
+        prediction: the network's target: ``"epsilon"``, the noise (the paper's), or
+            ``"v"``, the velocity ``sqrt(a) eps - sqrt(1 - a) x_0``, whose implied x_0 stays
+            bounded where the signal fraction ``a`` is tiny (an eps error there is amplified
+            by ``1 / sqrt(a)``, about 2e4 at the schedule's last step).
     """
 
     network: DenoiserUNetConfig = field(default_factory=DenoiserUNetConfig)
     timesteps: int = 1000
     schedule_offset: float = 0.008
+    prediction: str = "epsilon"
 
     def __post_init__(self) -> None:
         if not isinstance(self.network, DenoiserUNetConfig):
@@ -70,6 +78,9 @@ class DiffusionConfig:
                             f"{type(self.network).__name__}")
         if self.timesteps < 1:
             raise ValueError(f"timesteps (T) must be >= 1, got {self.timesteps}")
+        if self.prediction not in PREDICTIONS:
+            raise ValueError(f"prediction must be one of {', '.join(PREDICTIONS)}, got "
+                             f"{self.prediction!r}")
 
     @property
     def schedule(self) -> CosineSchedule:
@@ -77,20 +88,23 @@ class DiffusionConfig:
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
-        return (*(item.name for item in fields(DenoiserUNetConfig)), *SCHEDULE_FIELDS)
+        return (*(item.name for item in fields(DenoiserUNetConfig)), *PROCESS_FIELDS)
 
     def to_dict(self) -> dict[str, Any]:
         network = model_config_to_dict(self.network)
-        return {**network, "timesteps": self.timesteps, "schedule_offset": self.schedule_offset}
+        process = {"timesteps": self.timesteps, "schedule_offset": self.schedule_offset}
+        if self.prediction != "epsilon":  # folders of the paper's diffusion stay as they were
+            process["prediction"] = self.prediction
+        return {**network, **process}
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> DiffusionConfig:
-        schedule = {key: values.pop(key) for key in SCHEDULE_FIELDS if key in values}
+        schedule = {key: values.pop(key) for key in PROCESS_FIELDS if key in values}
         return cls(model_config_from_dict(DenoiserUNetConfig, values), **schedule)
 
     @classmethod
     def _preset(cls, preset: str, overrides: dict[str, Any]) -> DiffusionConfig:
-        schedule = {key: overrides.pop(key) for key in SCHEDULE_FIELDS if key in overrides}
+        schedule = {key: overrides.pop(key) for key in PROCESS_FIELDS if key in overrides}
         return cls(getattr(DenoiserUNetConfig, preset)(**overrides), **schedule)
 
     @classmethod
@@ -277,7 +291,8 @@ class FMXAttnFamily(HeunSamplerFamily):
 
 @register_family
 class DiffusionFamily(SamplerFamily):
-    """DDPM (cosine, T = 1000) on the noise; DDIM 50 steps, s = 2."""
+    """DDPM (cosine, T = 1000) on the noise (or, as an option, the velocity); DDIM 50
+    steps, s = 2."""
 
     name: ClassVar[str] = "diffusion"
     config_class: ClassVar[type] = DiffusionConfig
@@ -294,4 +309,5 @@ class DiffusionFamily(SamplerFamily):
     def solve(self, function: SignalFunction, noise: Tensor, steps: int,
               clamp: EvidenceClamp | None, solver: str = "ddim") -> Tensor:
         timesteps = ddim_timesteps(self.model_config.timesteps, steps)
-        return ddim_sample(function, noise, self.alpha_bar, timesteps, clamp)
+        return ddim_sample(function, noise, self.alpha_bar, timesteps, clamp,
+                           prediction=self.model_config.prediction)

@@ -13,7 +13,7 @@
 
 from flatlands.sampling.clamping import EvidenceClamp
 from flatlands.sampling.counting import CountedFunction
-from flatlands.sampling.ddim import ddim_sample
+from flatlands.sampling.ddim import PREDICTIONS, ddim_sample
 from flatlands.sampling.euler import euler_solve
 from flatlands.sampling.guidance import classifier_free_guidance, null_condition
 from flatlands.sampling.heun import heun_solve
@@ -21,7 +21,7 @@ from flatlands.sampling.schedules import CosineSchedule, ddim_timesteps
 from flatlands.sampling.signal import floor_probability, to_signal
 
 __all__ = [
-    "CosineSchedule", "CountedFunction", "EvidenceClamp", "classifier_free_guidance",
+    "PREDICTIONS", "CosineSchedule", "CountedFunction", "EvidenceClamp", "classifier_free_guidance",
     "ddim_sample", "ddim_timesteps", "euler_solve", "floor_probability", "heun_solve",
     "null_condition",
     "to_signal",

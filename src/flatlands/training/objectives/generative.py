@@ -196,11 +196,17 @@ class FMXAttnObjective(FlowMatchingRecipe, FMXAttnFamily):
 
 @register_objective
 class DiffusionObjective(GenerativeObjective, DiffusionFamily):
-    """DDPM (cosine, T = 1000) trained on the noise; DDIM 50 steps, s = 2."""
+    """DDPM (cosine, T = 1000) trained on the noise (the paper's) or, with
+    ``prediction="v"``, on the velocity ``sqrt(a) eps - sqrt(1 - a) x_0``; DDIM 50 steps,
+    s = 2."""
 
     def training_pair(self, clean: Tensor, noise: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         total = self.model_config.timesteps
         step = torch.randint(0, total, (clean.shape[0],), device=clean.device)
         alpha_bar = self.alpha_bar.to(clean.device)[step].float()[:, None, None, None]
         signal = alpha_bar.sqrt() * clean + (1 - alpha_bar).sqrt() * noise
-        return signal, step.float() / total, noise
+        if self.model_config.prediction == "v":
+            target = alpha_bar.sqrt() * noise - (1 - alpha_bar).sqrt() * clean
+        else:
+            target = noise
+        return signal, step.float() / total, target
