@@ -99,13 +99,13 @@ class DiffusionConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> DiffusionConfig:
-        schedule = {key: values.pop(key) for key in PROCESS_FIELDS if key in values}
-        return cls(model_config_from_dict(DenoiserUNetConfig, values), **schedule)
+        process = {key: values.pop(key) for key in PROCESS_FIELDS if key in values}
+        return cls(model_config_from_dict(DenoiserUNetConfig, values), **process)
 
     @classmethod
     def _preset(cls, preset: str, overrides: dict[str, Any]) -> DiffusionConfig:
-        schedule = {key: overrides.pop(key) for key in PROCESS_FIELDS if key in overrides}
-        return cls(getattr(DenoiserUNetConfig, preset)(**overrides), **schedule)
+        process = {key: overrides.pop(key) for key in PROCESS_FIELDS if key in overrides}
+        return cls(getattr(DenoiserUNetConfig, preset)(**overrides), **process)
 
     @classmethod
     def paper(cls, **overrides: Any) -> DiffusionConfig:
