@@ -16,6 +16,17 @@ def one_torch_thread():
     torch.set_num_threads(threads)
 
 
+@pytest.fixture
+def empty_zoo(tmp_path, monkeypatch):
+    """An empty model zoo in place of the shipped one: nothing ships."""
+    from flatlands import zoo
+
+    folder = tmp_path / "zoo"
+    folder.mkdir()
+    monkeypatch.setattr(zoo, "ZOO_DIR", folder)
+    return folder
+
+
 @pytest.fixture(scope="session")
 def sampler_runs(tmp_path_factory):
     """RUNS/flow_matching/best: a tiny random flow-matching model (32 x 32), a training-run

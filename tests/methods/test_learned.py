@@ -114,13 +114,10 @@ def test_a_checkpoint_of_another_method_is_refused(model_folder):
         method_classes()["unet"].from_checkpoint(model_folder, device="cpu")
 
 
-def test_learned_methods_are_listed_without_a_checkpoint(capsys, tmp_path, monkeypatch):
-    from flatlands import zoo
-
+def test_learned_methods_are_listed_without_a_checkpoint(capsys, empty_zoo):
     classes = method_classes()
     for name in ("unet", "pconv_unet", "lama", "lama_ensemble"):
         assert classes[name].needs_checkpoint
-    monkeypatch.setattr(zoo, "ZOO_DIR", tmp_path)  # nothing shipped
     with pytest.raises(ValueError, match="checkpoint"):
         create_method("unet")
     assert main(["methods"]) == 0

@@ -197,10 +197,7 @@ def test_benchmark_runs_every_method_then_the_report_and_resumes(report_release,
 
 
 def test_benchmark_refuses_a_learned_method_without_checkpoint(report_release, tmp_path,
-                                                               monkeypatch):
-    from flatlands import zoo
-
-    monkeypatch.setattr(zoo, "ZOO_DIR", tmp_path / "zoo")  # nothing shipped
+                                                               empty_zoo):
     assert main(["benchmark", "--data", str(report_release), "--methods", "unet", "--out",
                  str(tmp_path / "b"), "--quiet"]) == 2
     assert not (tmp_path / "b").exists()

@@ -24,14 +24,6 @@ from flatlands.training.objectives.lama import LamaObjective
 from flatlands.training.objectives.masked_bce import UNetObjective
 
 
-@pytest.fixture
-def empty_zoo(tmp_path, monkeypatch):
-    folder = tmp_path / "zoo"
-    folder.mkdir()
-    monkeypatch.setattr(zoo, "ZOO_DIR", folder)
-    return folder
-
-
 def _unet_run(tmp_path, conditioning="open"):
     from flatlands.training.config import TrainConfig
 
