@@ -122,6 +122,33 @@ def test_rerun_with_other_settings_is_refused(release, tmp_path):
     assert summary["method"] == "all_obstacle"
 
 
+def _tiny_unet(folder: Path) -> Path:
+    from flatlands.training.checkpoint import save_model
+    from flatlands.training.objectives.masked_bce import UNetObjective
+
+    objective = UNetObjective.from_saved(dict(base_channels=4, depth=2, norm_groups=2))
+    return save_model(folder, objective, objective.build_modules(), resolution=32)
+
+
+def test_a_checkpoint_typed_relative_or_absolute_is_one_run(release, tmp_path, monkeypatch):
+    """``runs/x`` and its absolute path name the same checkpoint, so a resumed run is not
+    refused as "other settings", and run.json records the absolute path; another folder
+    is still refused."""
+    monkeypatch.chdir(tmp_path)
+    folder = _tiny_unet(tmp_path / "runs" / "unet")
+    out = tmp_path / "eval"
+    evaluate(release, method_source("unet", "runs/unet", 1, 0), out, progress=False)
+    recorded = json.loads((out / "run.json").read_text())["checkpoint"]
+    assert recorded == str(folder.resolve())
+    # as an earlier version wrote it: the folder as typed
+    run = json.loads((out / "run.json").read_text())
+    (out / "run.json").write_text(json.dumps({**run, "checkpoint": "runs/unet"}))
+    evaluate(release, method_source("unet", str(folder.resolve()), 1, 0), out, progress=False)
+    other = _tiny_unet(tmp_path / "runs" / "other")
+    with pytest.raises(FlatLandsDataError, match=r"other settings \(checkpoint\)"):
+        evaluate(release, method_source("unet", str(other), 1, 0), out, progress=False)
+
+
 def test_limit_split_and_compare(release, tmp_path, capsys):
     floor, noise = tmp_path / "floor", tmp_path / "noise"
     assert _run("evaluate", "--data", str(release), "--method", "all_floor", "--limit", "4",

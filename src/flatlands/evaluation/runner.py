@@ -36,7 +36,7 @@ from flatlands.evaluation.scoring import (
     PATH_COLUMNS,
     score_batch,
 )
-from flatlands.evaluation.sources import MethodSamples, PredictionSamples
+from flatlands.evaluation.sources import MethodSamples, PredictionSamples, resolved_checkpoint
 from flatlands.evaluation.tables import render_tables, summarize
 from flatlands.files import (
     atomic_write_json,
@@ -84,6 +84,9 @@ def _check_run(out: Path, settings: dict[str, Any], overwrite: bool) -> None:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
             raise FlatLandsDataError(path, f"not readable JSON ({error}): remove the file or "
                                      "use --overwrite") from error
+        if isinstance(previous, dict) and "checkpoint" in previous:
+            # earlier runs recorded the folder as typed: resolve it as this run does
+            previous["checkpoint"] = resolved_checkpoint(previous["checkpoint"])
         if previous != settings:
             changed = sorted(k for k in settings.keys() | previous.keys()
                              if settings.get(k) != previous.get(k))

@@ -27,6 +27,14 @@ def conditioning_label(conditioning: str) -> str:
     return "" if conditioning == "paper" else f" [{conditioning}]"
 
 
+def resolved_checkpoint(checkpoint: str | None) -> str | None:
+    """A checkpoint as ``run.json`` records it: an existing folder as its absolute path (so
+    ``runs/x`` and ``/work/runs/x`` are one run), anything else (a shipped id) as given."""
+    if checkpoint is None or not Path(checkpoint).exists():
+        return checkpoint
+    return str(Path(checkpoint).resolve())
+
+
 class MethodSamples:
     """Samples drawn from a completion method, seeded per observation id.
 
@@ -53,9 +61,11 @@ class MethodSamples:
         self.label += method.settings_label() + conditioning_label(conditioning)
 
     def describe(self) -> dict[str, Any]:
-        """The settings that determine the samples (recorded in ``run.json``; the
-        conditioning only when it is not the paper's, so earlier run files still match)."""
-        described = {"method": self.method.name, "checkpoint": self.checkpoint,
+        """The settings that determine the samples (recorded in ``run.json``; a checkpoint
+        folder as its absolute path; the conditioning only when it is not the paper's, so
+        earlier run files still match)."""
+        described = {"method": self.method.name,
+                     "checkpoint": resolved_checkpoint(self.checkpoint),
                      "samples": self.samples, "seed": self.seed, **self.method.settings()}
         if self.conditioning != "paper":
             described["conditioning"] = self.conditioning
