@@ -48,25 +48,30 @@ real_maps() {
     --source-name IPA --split-file "$HERE/../../docs/splits/ipa_halves.txt" --quiet --out "$IPA"
 }
 
-# The folder of METHOD's shipped open-conditioning model, empty when none ships (used as
-# --checkpoint in both conditionings: the zoo's models are trained in the open one).
+# The folder of METHOD's shipped model for CONDITIONING: that conditioning's default, else
+# the open-conditioning one (every shipped model but unet-paper-128 is trained in the open
+# conditioning); empty when none ships.
 shipped() {
   python -c "import sys
 from flatlands.methods.registry import shipped_checkpoint
-try:
-    print(shipped_checkpoint(sys.argv[1], 'open'))
-except ValueError:
-    pass" "$1"
+for conditioning in dict.fromkeys([sys.argv[2], 'open']):
+    try:
+        print(shipped_checkpoint(sys.argv[1], conditioning))
+        break
+    except ValueError:
+        pass" "$1" "$2"
 }
 
-# evaluate_method METHOD DATA SPLIT EVERY OUT CONDITIONING [K]: one evaluation, resumable;
-# a learned method scores its shipped model and is skipped when none ships.
+# evaluate_method METHOD DATA SPLIT EVERY OUT CONDITIONING [K [CHECKPOINT]]: one
+# evaluation, resumable; a learned method scores CHECKPOINT, else its shipped model for the
+# conditioning, and is skipped when none ships.
 evaluate_method() {
   local method=$1 data=$2 split=$3 every=$4 out=$5 conditioning=$6 k=${7:-4}
   local checkpoint=()
   case "$method" in
     all_floor|all_obstacle|nn_propagation|uniform_random) ;;
-    *) local folder; folder=$(shipped "$method")
+    *) local folder=${8:-}
+       [ -n "$folder" ] || folder=$(shipped "$method" "$conditioning")
        if [ -z "$folder" ]; then echo "  $method: no shipped model, skipped"; return 0; fi
        checkpoint=(--checkpoint "$folder") ;;
   esac

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # README "Shipped models": every method's first-sample IoU in both conditionings on the
 # procedural test split, KTH and the IPA evaluation half, with the share of All-Floor's
-# error removed; learned methods score their shipped model (a method with none prints a
-# dash). Needs the shared real maps.
+# error removed; learned methods score their shipped model for the conditioning, else the
+# open-trained one (a method with none prints a dash), and the open-trained U-Net is also
+# scored in the paper conditioning. Needs the shared real maps.
 #
 #   benchmarks/reproduce/zoo.sh [--full] [--work DIR] [--shared DIR]
 #
@@ -33,6 +34,25 @@ score() {
   done
 }
 
+# open_trained_unet TAG EVERY_PROC EVERY_KTH EVERY_IPA: the open-trained U-Net in the paper
+# conditioning (the U-Net table's "paper: U-Net (open-trained)" column; `unet` there is
+# unet-paper-128), into $WORK/evals/TAG/unet-open-trained
+open_trained_unet() {
+  local tag=$1 folder
+  folder=$(shipped unet open)
+  [ -n "$folder" ] || return 0
+  echo "evaluating the open-trained unet (paper) into $WORK/evals/$tag"
+  evaluate_method unet "$PROC_STORE" test "$2" "$WORK/evals/$tag/unet-open-trained/proc-paper" paper 4 "$folder"
+  evaluate_method unet "$KTH" all "$3" "$WORK/evals/$tag/unet-open-trained/kth-paper" paper 4 "$folder"
+  evaluate_method unet "$IPA" test "$4" "$WORK/evals/$tag/unet-open-trained/ipa-paper" paper 4 "$folder"
+  echo
+  echo "== $tag: the open-trained U-Net, paper conditioning, first-sample IoU"
+  python "$HERE/table.py" --metric iou --baseline all_floor --methods unet-open-trained \
+    --column "proc paper=$WORK/evals/$tag/{method}/proc-paper" \
+    --column "kth paper=$WORK/evals/$tag/{method}/kth-paper" \
+    --column "ipa paper=$WORK/evals/$tag/{method}/ipa-paper"
+}
+
 # show TAG METHOD...: the tables of one tag
 show() {
   local tag=$1
@@ -59,6 +79,7 @@ if [ $FULL = 0 ]; then
   score small-fifty-step 32 64 32 all_floor unet lama_ensemble diffusion flow_matching fm_xattn
   show small $DETERMINISTIC uniform_random fm_residual fm_residual_distilled
   show small-fifty-step all_floor unet lama_ensemble diffusion flow_matching fm_xattn
+  open_trained_unet small 4 4 4
 else
   score full 1 1 1 $DETERMINISTIC lama_ensemble
   score residual 8 2 1 all_floor unet uniform_random fm_residual fm_residual_distilled
@@ -66,4 +87,5 @@ else
   show full $DETERMINISTIC lama_ensemble
   show residual all_floor unet uniform_random fm_residual fm_residual_distilled
   show fifty-step all_floor unet diffusion flow_matching fm_xattn
+  open_trained_unet full 1 1 1
 fi
