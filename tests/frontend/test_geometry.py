@@ -26,6 +26,7 @@ from flatlands.frontend import (
     remove_statistical_outliers,
     voxel_downsample,
 )
+from flatlands.frontend.geometry import mean_neighbour_distance, ransac_trials_needed
 
 K = Intrinsics(fx=320.0, fy=320.0, cx=320.0, cy=240.0, width=640, height=480)
 HEIGHT = 1.25
@@ -278,6 +279,19 @@ def test_statistical_outliers_hand_worked_rule():
         True, True, True, False]
 
 
+def test_mean_neighbour_distance_matches_brute_force():
+    # clustered points with exact duplicates, against all pairwise distances sorted
+    rng = np.random.default_rng(3)
+    centres = rng.uniform(-2.0, 2.0, (6, 3))
+    cloud = centres[rng.integers(0, 6, 400)] + rng.normal(0.0, 0.05, (400, 3))
+    cloud[10] = cloud[11]
+    pairwise = np.linalg.norm(cloud[:, None] - cloud[None], axis=2)
+    np.fill_diagonal(pairwise, np.inf)
+    for k in (1, 7, 30):
+        expected = np.sort(pairwise, axis=1)[:, :k].mean(axis=1)
+        assert mean_neighbour_distance(cloud, k) == pytest.approx(expected, rel=1e-12, abs=0)
+
+
 def test_statistical_outliers_drop_a_far_point_from_a_patch():
     grid = np.stack(np.meshgrid(np.arange(20) * 0.01, np.arange(20) * 0.01), -1).reshape(-1, 2)
     patch = np.column_stack([grid, np.full(len(grid), 1.25)])
@@ -327,6 +341,46 @@ def test_ransac_scored_on_a_subset_finds_the_plane_the_full_count_finds():
     assert (subset_inliers != full_inliers).mean() < 0.005
     with pytest.raises(ValueError, match="score_points"):
         fit_plane_ransac(points, score_points=2)
+
+
+def test_ransac_trials_needed_hand_worked():
+    # w = 0.5, p = 0.99: log(0.01) / log(1 - 0.125) = -4.60517 / -0.133531 = 34.487
+    assert ransac_trials_needed(0.5, 0.99) == pytest.approx(34.487, abs=1e-3)
+    assert ransac_trials_needed(1.0, 0.99) == 0.0
+    assert ransac_trials_needed(0.0, 0.99) == math.inf
+    assert ransac_trials_needed(0.9, 1.0) == math.inf
+
+
+def draws_after(trial_batches: list[int], count: int, seed: int) -> float:
+    # the generator's next number after RANSAC drew these batches of triples
+    generator = np.random.default_rng(seed)
+    for size in trial_batches:
+        generator.integers(0, count, size=(size, 3))
+    return float(generator.random())
+
+
+def test_ransac_stops_early_on_a_clean_plane_and_not_on_a_cluttered_cloud():
+    rng = np.random.default_rng(4)
+    floor = plane_patch(1, 1.25, ((-2.0, 2.0), (0.5, 4.0)), 2000, rng)
+    generator = np.random.default_rng(9)
+    plane, inliers = fit_plane_ransac(floor, trials=1000, threshold_m=0.03, rng=generator,
+                                      score_points=None)
+    # every point is an inlier, so ~1 trial is needed: only the first batch of 32 is drawn
+    assert inliers.all() and plane.offset == pytest.approx(1.25, abs=0.002)
+    assert generator.random() == draws_after([32], len(floor), 9)
+
+    # a 10 % plane in clutter needs more than 1000 trials at this confidence: all run,
+    # exactly as with the early stop off
+    clutter = rng.uniform((-2.0, -1.0, 0.5), (2.0, 1.2, 4.0), (18000, 3))
+    cloud = np.vstack([floor, clutter])
+    stopping, never = np.random.default_rng(9), np.random.default_rng(9)
+    first, _ = fit_plane_ransac(cloud, trials=300, threshold_m=0.03, rng=stopping)
+    second, _ = fit_plane_ransac(cloud, trials=300, threshold_m=0.03, rng=never,
+                                 probability=1.0)
+    assert stopping.random() == never.random()
+    assert first.normal @ second.normal == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="probability"):
+        fit_plane_ransac(floor, probability=0.0)
 
 
 def test_degenerate_plane_inputs_are_rejected():

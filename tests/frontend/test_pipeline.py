@@ -188,11 +188,12 @@ def test_geometric_floor_goes_to_the_segmentation_module(monkeypatch):
     fake.geometric_floor_mask = geometric_floor_mask
     monkeypatch.setitem(sys.modules, "flatlands.frontend.segmentation", fake)
     config = FrontEndConfig(ransac_trials=321, ransac_threshold_m=0.04,
-                            max_normal_angle_deg=25.0, geometric_voxel_m=0.06, seed=5)
+                            ransac_probability=0.999, max_normal_angle_deg=25.0,
+                            geometric_voxel_m=0.06, seed=5)
     frame = observe_frame(RGB, DEPTH, K, floor="geometric", config=config)
     assert np.array_equal(frame.floor_mask, FLOOR)
     assert seen["config"] == {"voxel_m": 0.06, "ransac_trials": 321, "threshold_m": 0.04,
-                              "max_normal_angle_deg": 25.0}
+                              "probability": 0.999, "max_normal_angle_deg": 25.0}
     assert seen["rng"].integers(1 << 30) == np.random.default_rng(5).integers(1 << 30)
 
 

@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+from pykdtree.kdtree import KDTree
 
 from flatlands.frontend.intrinsics import Intrinsics
 from flatlands.frontend.validity import FrontEndError
@@ -37,6 +37,36 @@ SCORE_POINTS = 8192
 """The most points a RANSAC candidate is scored on (:func:`fit_plane_ransac`)."""
 
 _SCORE_BUDGET = 1 << 21  # point-plane distances per RANSAC batch (8 MiB of float32)
+
+RANSAC_PROBABILITY = 0.99999999
+"""Open3D's default confidence for :func:`fit_plane_ransac`'s early stop: sampling stops
+once the chance that no trial drew three inliers of the best plane so far is below
+``1 - RANSAC_PROBABILITY``."""
+
+_FIRST_BATCH = 32  # trials before the first stopping test (a clean floor needs ~10)
+
+
+def ransac_trials_needed(inlier_share: float, probability: float, sample: int = 3) -> float:
+    """Trials after which RANSAC may stop (Open3D's ``segment_plane`` rule).
+
+    ``log(1 - probability) / log(1 - w ** sample)`` for inlier share ``w``: the number of
+    trials after which the chance that none drew ``sample`` inliers falls below
+    ``1 - probability``.
+
+    Args:
+        inlier_share: ``w`` in ``[0, 1]``, the best candidate's share of inliers.
+        probability: confidence in ``(0, 1]``; 1 never stops early.
+        sample: points per trial.
+
+    Returns:
+        The number of trials (``inf`` for ``w = 0`` or ``probability = 1``; 0 for ``w = 1``).
+    """
+    drawn = inlier_share**sample
+    if drawn >= 1.0:
+        return 0.0
+    if drawn <= 0.0 or probability >= 1.0:
+        return math.inf
+    return math.log(1.0 - probability) / math.log1p(-drawn)
 
 
 def _as_points(points: np.ndarray, name: str = "points") -> np.ndarray:
@@ -140,6 +170,32 @@ def voxel_downsample(points: np.ndarray, voxel_m: float = 0.015) -> np.ndarray:
     return sums / counts[:, None]
 
 
+_KNN_LEAF_SIZE = 20
+"""Points per leaf of the outlier query's k-d tree (fastest of 8-48 on a 640 x 480 frame's
+floor points, benchmarks/bench_latency.py; the answers do not depend on it)."""
+
+
+def mean_neighbour_distance(points: np.ndarray, k: int) -> np.ndarray:
+    """Mean Euclidean distance of each point to its ``k`` nearest other points.
+
+    Exact k nearest neighbours from pykdtree's k-d tree, queried on every core (OpenMP):
+    on a frame's ~27,000 floor points it answers in half the time of SciPy's ``cKDTree``
+    with ``workers=-1`` on this 2-core CPU, with the same distances.
+
+    Args:
+        points: float64 ``(N, 3)``, finite, ``N > k``.
+        k: neighbours per point (>= 1); the point itself is not one of them (a duplicate
+            of it is, at distance 0).
+
+    Returns:
+        float64 ``(N,)`` mean distances, in the points' units.
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    distances, _ = KDTree(points, leafsize=_KNN_LEAF_SIZE).query(points, k=k + 1)
+    # column 0 is the point itself (distance 0; a duplicate point gives the same 0)
+    return distances[:, 1:].mean(axis=1)
+
+
 OUTLIER_RULES: tuple[str, ...] = ("paper", "depth")
 """``paper``: Open3D's statistical rule on the mean neighbour distance; ``depth``: the same
 rule on the mean neighbour distance divided by the point's depth, since back-projected
@@ -179,13 +235,7 @@ def remove_statistical_outliers(
     if count < 3:
         return np.ones(count, dtype=bool)
     k = min(neighbours, count - 1)
-    # a sliding-midpoint tree (no median balancing, no node compaction) builds in half the
-    # time and answers this query faster on a frame's points; every core queries its share
-    # (the answers depend on neither choice)
-    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
-    distances, _ = tree.query(points, k=k + 1, workers=-1)
-    # column 0 is the point itself (distance 0; a duplicate point gives the same 0)
-    mean_distance = distances[:, 1:].mean(axis=1)
+    mean_distance = mean_neighbour_distance(points, k)
     if rule == "depth":
         mean_distance = mean_distance / np.maximum(points[:, 2], MIN_OUTLIER_DEPTH_M)
     threshold = mean_distance.mean() + std_ratio * mean_distance.std(ddof=1)
@@ -269,12 +319,18 @@ def fit_plane_ransac(
     normal_prior: np.ndarray | tuple[float, float, float] | None = None,
     max_angle_deg: float | None = None,
     score_points: int | None = SCORE_POINTS,
+    probability: float = RANSAC_PROBABILITY,
 ) -> tuple[Plane, np.ndarray]:
     """Fit the dominant plane with RANSAC, then refine it by least squares.
 
     Each trial samples 3 points (with replacement; degenerate triples are skipped) and
     counts the inliers ``|distance| < threshold_m`` (in float32); trials run in vectorised
-    batches. With more than ``score_points`` points the counts are taken on a random subset of
+    batches (the first of 32). After each batch sampling stops early, as Open3D's
+    ``segment_plane`` does, once :func:`ransac_trials_needed` trials for the best inlier
+    share so far have run (at the default confidence: 10 trials for an inlier share of
+    0.95, 279 for 0.4, all of 1000 below 0.262).
+
+    With more than ``score_points`` points the counts are taken on a random subset of
     that many (drawn once, from ``rng``), which ranks the candidates as the full counts do
     up to a sampling error of ``sqrt(w (1 - w) / score_points)`` in the inlier share ``w``
     (0.006 at 8192). The candidate with the most inliers (first one on ties) wins; its
@@ -291,6 +347,7 @@ def fit_plane_ransac(
             ``(0, -1, 0)``, to skip walls). Give both or neither.
         max_angle_deg: see ``normal_prior``.
         score_points: the most points a candidate is scored on (None: every point).
+        probability: the early stop's confidence in ``(0, 1]`` (1: all ``trials`` run).
 
     Returns:
         ``(plane, inliers)``: the refined :class:`Plane` (oriented towards the camera) and
@@ -307,6 +364,8 @@ def fit_plane_ransac(
         raise ValueError(f"threshold_m must be > 0, got {threshold_m}")
     if (normal_prior is None) != (max_angle_deg is None):
         raise ValueError("give normal_prior and max_angle_deg together")
+    if not 0.0 < probability <= 1.0:
+        raise ValueError(f"probability must be in (0, 1], got {probability}")
     count = len(points)
     if count < 3:
         raise FrontEndError(f"only {count} points to fit the floor plane (need >= 3)")
@@ -326,9 +385,11 @@ def fit_plane_ransac(
 
     batch = max(1, min(trials, _SCORE_BUDGET // len(scored)))
     best_count, best_normal, best_offset = -1, None, 0.0
-    done = 0
-    while done < trials:
-        size = min(batch, trials - done)
+    done, needed = 0, float(trials)
+    while done < min(trials, needed):
+        left = trials - done if math.isinf(needed) else min(trials - done,
+                                                            math.ceil(needed - done))
+        size = min(_FIRST_BATCH if done == 0 else batch, batch, left)
         done += size
         triples = points[generator.integers(0, count, size=(size, 3))]  # (B, 3, 3)
         edge_a, edge_b = triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0]
@@ -349,6 +410,7 @@ def fit_plane_ransac(
         best = int(np.argmax(counts))
         if counts[best] > best_count:
             best_count, best_normal, best_offset = int(counts[best]), normals[best], offsets[best]
+            needed = ransac_trials_needed(best_count / len(scored), probability)
     if best_normal is None:
         if prior is not None:
             raise FrontEndError(

@@ -32,6 +32,7 @@ from flatlands.frontend.bev import BEVConfig, rasterise
 from flatlands.frontend.geometry import (
     IMAGE_UP,
     OUTLIER_RULES,
+    RANSAC_PROBABILITY,
     Plane,
     align_to_floor,
     backproject,
@@ -40,6 +41,7 @@ from flatlands.frontend.geometry import (
     voxel_downsample,
 )
 from flatlands.frontend.intrinsics import Intrinsics
+from flatlands.frontend.threads import single_threaded_blas
 from flatlands.frontend.validity import FrameChecks, FrontEndError, check_frame
 
 FLOOR_MODES: tuple[str, ...] = ("segformer", "geometric")
@@ -62,8 +64,10 @@ class FrontEndConfig:
         outlier_rule: ``paper`` (Open3D's rule) or ``depth`` (distances relative to the
             point's depth; keeps the sparse far floor), see
             :func:`~flatlands.frontend.geometry.remove_statistical_outliers`.
-        ransac_trials, ransac_threshold_m: RANSAC floor plane (3-point samples, inlier
-            distance in metres).
+        ransac_trials, ransac_threshold_m: RANSAC floor plane (3-point samples at most,
+            inlier distance in metres).
+        ransac_probability: confidence of RANSAC's early stop (Open3D's default; 1 runs
+            every trial), see :func:`~flatlands.frontend.geometry.fit_plane_ransac`.
         max_normal_angle_deg: a floor normal must lie within this angle of the image's up
             ``(0, -1, 0)`` in the camera frame.
         geometric_voxel_m: voxel side of the geometric floor segmenter's plane search (it
@@ -79,6 +83,7 @@ class FrontEndConfig:
     outlier_rule: str = "paper"
     ransac_trials: int = 1000
     ransac_threshold_m: float = 0.05
+    ransac_probability: float = RANSAC_PROBABILITY
     max_normal_angle_deg: float = 30.0
     geometric_voxel_m: float = 0.05
     checks: FrameChecks = field(default_factory=FrameChecks)
@@ -93,6 +98,9 @@ class FrontEndConfig:
         for name in ("outlier_neighbours", "ransac_trials"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 < self.ransac_probability <= 1.0:
+            raise ValueError(f"ransac_probability must be in (0, 1], got "
+                             f"{self.ransac_probability}")
         if self.outlier_rule not in OUTLIER_RULES:
             raise ValueError(f"outlier_rule must be one of {', '.join(OUTLIER_RULES)}, got "
                              f"{self.outlier_rule!r}")
@@ -203,11 +211,12 @@ def segment_floor(
 
         geometric = GeometricFloorConfig(
             voxel_m=config.geometric_voxel_m, ransac_trials=config.ransac_trials,
-            threshold_m=config.ransac_threshold_m,
+            threshold_m=config.ransac_threshold_m, probability=config.ransac_probability,
             max_normal_angle_deg=config.max_normal_angle_deg,
         )
-        mask, _ = geometric_floor_mask(depth, intrinsics, geometric,
-                                       rng=np.random.default_rng(config.seed))
+        with single_threaded_blas():
+            mask, _ = geometric_floor_mask(depth, intrinsics, geometric,
+                                           rng=np.random.default_rng(config.seed))
         return np.asarray(mask, dtype=bool)
     if floor == "segformer":
         if segmenter is None:
@@ -307,33 +316,35 @@ def observe_frame(
     # pixel count and coverage first: no plane is fitted to a handful of pixels
     check_frame(floor_pixels, total_pixels, 1.0, config.checks)
 
-    floor_points = backproject(depth, intrinsics, mask)
-    obstacle_points = backproject(depth, intrinsics, valid & ~mask)
-    lap("backprojection")
-    floor_points = voxel_downsample(floor_points, config.voxel_m)
-    obstacle_points = voxel_downsample(obstacle_points, config.voxel_m)
-    lap("downsampling")
-    floor_points = floor_points[remove_statistical_outliers(
-        floor_points, config.outlier_neighbours, config.outlier_std_ratio,
-        config.outlier_rule)]
-    lap("outliers")
-    if plane is None:
-        plane, inliers = fit_plane_ransac(
-            floor_points, trials=config.ransac_trials, threshold_m=config.ransac_threshold_m,
-            rng=config.seed, normal_prior=IMAGE_UP, max_angle_deg=config.max_normal_angle_deg,
-        )
-    else:
-        inliers = np.abs(plane.signed_distance(floor_points)) <= config.ransac_threshold_m
-        if not inliers.any():
-            raise FrontEndError("no floor point lies on the given floor plane")
-    inlier_ratio = float(inliers.mean())
-    check_frame(floor_pixels, total_pixels, inlier_ratio, config.checks)
-    frame = align_to_floor(plane)
-    lap("plane")
+    with single_threaded_blas():  # small products: see flatlands.frontend.threads
+        floor_points = backproject(depth, intrinsics, mask)
+        obstacle_points = backproject(depth, intrinsics, valid & ~mask)
+        lap("backprojection")
+        floor_points = voxel_downsample(floor_points, config.voxel_m)
+        obstacle_points = voxel_downsample(obstacle_points, config.voxel_m)
+        lap("downsampling")
+        floor_points = floor_points[remove_statistical_outliers(
+            floor_points, config.outlier_neighbours, config.outlier_std_ratio,
+            config.outlier_rule)]
+        lap("outliers")
+        if plane is None:
+            plane, inliers = fit_plane_ransac(
+                floor_points, trials=config.ransac_trials, threshold_m=config.ransac_threshold_m,
+                rng=config.seed, normal_prior=IMAGE_UP, max_angle_deg=config.max_normal_angle_deg,
+                probability=config.ransac_probability,
+            )
+        else:
+            inliers = np.abs(plane.signed_distance(floor_points)) <= config.ransac_threshold_m
+            if not inliers.any():
+                raise FrontEndError("no floor point lies on the given floor plane")
+        inlier_ratio = float(inliers.mean())
+        check_frame(floor_pixels, total_pixels, inlier_ratio, config.checks)
+        frame = align_to_floor(plane)
+        lap("plane")
 
-    bev = rasterise(frame.to_floor(floor_points[inliers]), frame.to_floor(obstacle_points),
-                    config.bev)
-    lap("rasterisation")
+        bev = rasterise(frame.to_floor(floor_points[inliers]), frame.to_floor(obstacle_points),
+                        config.bev)
+        lap("rasterisation")
     if not bev.observed_floor.any():
         raise FrontEndError("no observed floor cell on the 10 m x 10 m map")
     if not bev.unobserved.any():

@@ -23,6 +23,7 @@ import torch
 from flatlands.errors import FlatLandsDataError
 from flatlands.frontend.geometry import (
     IMAGE_UP,
+    RANSAC_PROBABILITY,
     Plane,
     backproject,
     fit_plane_ransac,
@@ -158,7 +159,8 @@ class GeometricFloorConfig:
     Attributes:
         voxel_m: voxel side (metres) of the down-sampling before the fit, so near and far
             surfaces weigh by area rather than by pixel count.
-        ransac_trials: 3-point samples per RANSAC fit.
+        ransac_trials: 3-point samples per RANSAC fit, at most.
+        probability: confidence of RANSAC's early stop (1: every trial runs).
         threshold_m: inlier distance (metres), for the fit and for the mask.
         max_normal_angle_deg: largest angle between the plane normal and the image's up.
     """
@@ -167,6 +169,7 @@ class GeometricFloorConfig:
     ransac_trials: int = 1000
     threshold_m: float = 0.05
     max_normal_angle_deg: float = 30.0
+    probability: float = RANSAC_PROBABILITY
 
     def __post_init__(self) -> None:
         for name in ("voxel_m", "threshold_m"):
@@ -174,6 +177,8 @@ class GeometricFloorConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.ransac_trials < 1:
             raise ValueError(f"ransac_trials must be >= 1, got {self.ransac_trials}")
+        if not 0.0 < self.probability <= 1.0:
+            raise ValueError(f"probability must be in (0, 1], got {self.probability}")
         if not 0 < self.max_normal_angle_deg < 90:
             raise ValueError(
                 f"max_normal_angle_deg must be in (0, 90), got {self.max_normal_angle_deg}"
@@ -225,6 +230,7 @@ def geometric_floor_mask(
                 rng=generator,
                 normal_prior=IMAGE_UP,
                 max_angle_deg=config.max_normal_angle_deg,
+                probability=config.probability,
             )
         except FrontEndError:
             if attempt == 0:
