@@ -20,7 +20,7 @@ import pytest
 from flatlands.frontend import pipeline
 from flatlands.frontend.bev import BEVConfig
 from flatlands.frontend.depth_io import load_depth
-from flatlands.frontend.geometry import Plane
+from flatlands.frontend.geometry import Plane, backproject
 from flatlands.frontend.intrinsics import Intrinsics
 from flatlands.frontend.pipeline import STAGES, FrontEndConfig, observe_frame
 from flatlands.frontend.validity import FrameChecks, FrontEndError
@@ -179,8 +179,8 @@ def test_geometric_floor_goes_to_the_segmentation_module(monkeypatch):
         def __init__(self, **kwargs):
             seen["config"] = kwargs
 
-    def geometric_floor_mask(depth, intrinsics, config=None, rng=None):
-        seen["rng"] = rng
+    def geometric_floor_mask(depth, intrinsics, config=None, rng=None, cloud=None):
+        seen["rng"], seen["cloud"] = rng, cloud
         return FLOOR.copy(), None
 
     fake = types.ModuleType("flatlands.frontend.segmentation")
@@ -195,6 +195,11 @@ def test_geometric_floor_goes_to_the_segmentation_module(monkeypatch):
     assert seen["config"] == {"voxel_m": 0.06, "ransac_trials": 321, "threshold_m": 0.04,
                               "probability": 0.999, "max_normal_angle_deg": 25.0}
     assert seen["rng"].integers(1 << 30) == np.random.default_rng(5).integers(1 << 30)
+    # the segmenter gets the frame's one back-projection of every valid pixel
+    points, (rows, cols) = seen["cloud"]
+    depth = DEPTH.astype(np.float32)  # as observe_frame reads it
+    assert np.array_equal(points, backproject(depth, K))
+    assert np.array_equal(depth[rows, cols], points[:, 2])
 
 
 def test_range_limits_the_valid_region(analytic_floor):

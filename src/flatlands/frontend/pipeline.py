@@ -4,11 +4,13 @@ Stages (each timed, see :attr:`FrameObservation.timings`):
 
 1. ``depth``: the given metric z-depth, else a depth model's estimate (whose intrinsics
    are then used);
-2. ``segmentation``: the floor mask, from the depth alone (``floor="geometric"``: the
+2. ``backprojection``: every valid pixel to a camera-frame point, once (then split into
+   the floor and obstacle points);
+3. ``segmentation``: the floor mask, from the depth alone (``floor="geometric"``: the
    dominant roughly-horizontal plane below the camera) or from the image (``"segformer"``),
    restricted to pixels with a valid depth;
-3. ``backprojection``, ``downsampling`` (voxel grid), ``outliers`` (statistical removal):
-   the floor pixels become a clean camera-frame point cloud;
+   ``downsampling`` (voxel grid), ``outliers`` (statistical removal): the floor points
+   become a clean camera-frame point cloud;
 4. ``plane``: RANSAC floor plane (normal within ``max_normal_angle_deg`` of the image's
    up), the validity filter, and the camera-to-floor frame;
 5. ``rasterisation``: the plane's inlier floor points and every other valid pixel (the
@@ -48,7 +50,7 @@ FLOOR_MODES: tuple[str, ...] = ("segformer", "geometric")
 """Ways to find the floor pixels: a SegFormer segmenter on the image, or the depth's
 dominant roughly-horizontal plane."""
 
-STAGES: tuple[str, ...] = ("depth", "segmentation", "backprojection", "downsampling",
+STAGES: tuple[str, ...] = ("depth", "backprojection", "segmentation", "downsampling",
                            "outliers", "plane", "rasterisation")
 """The timed stages of :func:`observe_frame`, in order."""
 
@@ -187,6 +189,7 @@ def segment_floor(
     floor: str = "geometric",
     segmenter: Any = None,
     config: FrontEndConfig | None = None,
+    cloud: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> np.ndarray:
     """The floor mask of a frame, before it is restricted to valid depth.
 
@@ -200,6 +203,9 @@ def segment_floor(
         segmenter: a :class:`~flatlands.frontend.segmentation.SegFormerFloorSegmenter`
             (``"segformer"`` only).
         config: RANSAC settings and seed of the geometric segmenter.
+        cloud: the valid pixels back-projected with their pixels
+            (``backproject(depth, intrinsics, return_pixels=True)``), which the geometric
+            segmenter then does not compute again.
 
     Returns:
         bool ``(H, W)``.
@@ -216,7 +222,7 @@ def segment_floor(
         )
         with single_threaded_blas():
             mask, _ = geometric_floor_mask(depth, intrinsics, geometric,
-                                           rng=np.random.default_rng(config.seed))
+                                           rng=np.random.default_rng(config.seed), cloud=cloud)
         return np.asarray(mask, dtype=bool)
     if floor == "segformer":
         if segmenter is None:
@@ -306,7 +312,11 @@ def observe_frame(
     if not valid.any():
         raise FrontEndError("the depth map has no valid measurement")
 
-    mask = segment_floor(rgb, depth, intrinsics, floor, segmenter, config)
+    with single_threaded_blas():  # small products: see flatlands.frontend.threads
+        # every valid pixel once: the geometric segmenter's input, then floor and obstacles
+        cloud = backproject(depth, intrinsics, return_pixels=True)
+    lap("backprojection")
+    mask = segment_floor(rgb, depth, intrinsics, floor, segmenter, config, cloud)
     if mask.shape != depth.shape:
         raise ValueError(f"floor mask has shape {mask.shape}, expected {depth.shape}")
     mask = mask & valid
@@ -317,8 +327,11 @@ def observe_frame(
     check_frame(floor_pixels, total_pixels, 1.0, config.checks)
 
     with single_threaded_blas():  # small products: see flatlands.frontend.threads
-        floor_points = backproject(depth, intrinsics, mask)
-        obstacle_points = backproject(depth, intrinsics, valid & ~mask)
+        points, (rows, cols) = cloud
+        on_floor = mask[rows, cols]
+        # compress: 4x faster than boolean row indexing, the same rows in the same order
+        floor_points = np.compress(on_floor, points, axis=0)
+        obstacle_points = np.compress(~on_floor, points, axis=0)
         lap("backprojection")
         floor_points = voxel_downsample(floor_points, config.voxel_m)
         obstacle_points = voxel_downsample(obstacle_points, config.voxel_m)

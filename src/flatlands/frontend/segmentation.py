@@ -195,6 +195,7 @@ def geometric_floor_mask(
     intrinsics: Intrinsics,
     config: GeometricFloorConfig | None = None,
     rng: np.random.Generator | int | None = None,
+    cloud: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[np.ndarray, Plane]:
     """The floor as the dominant roughly-horizontal plane below the camera.
 
@@ -209,6 +210,8 @@ def geometric_floor_mask(
         intrinsics: of the ``W x H`` image.
         config: settings (default :class:`GeometricFloorConfig`).
         rng: generator or seed for RANSAC; ``None`` = seed 0.
+        cloud: the valid pixels' points and pixels as ``backproject(depth, intrinsics,
+            return_pixels=True)`` gives them, when the caller has them already.
 
     Returns:
         ``(mask, plane)``: bool ``(H, W)`` floor mask and the camera-frame floor
@@ -219,7 +222,9 @@ def geometric_floor_mask(
     """
     config = GeometricFloorConfig() if config is None else config
     generator = np.random.default_rng(0 if rng is None else rng)
-    points, (rows, cols) = backproject(depth, intrinsics, return_pixels=True)
+    if cloud is None:
+        cloud = backproject(depth, intrinsics, return_pixels=True)
+    points, (rows, cols) = cloud
     candidates = voxel_downsample(points, config.voxel_m)
     for attempt in range(1 + MAX_CEILING_REFITS):
         try:
