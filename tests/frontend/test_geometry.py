@@ -270,6 +270,21 @@ def test_voxel_downsample_means_and_order():
     assert voxel_downsample(np.zeros((0, 3))).shape == (0, 3)
 
 
+@pytest.mark.parametrize("spread_m", [2.0, 20.0, 2e5])
+def test_voxel_downsample_matches_a_dictionary_of_voxels(spread_m):
+    # 2 m: one packed sort; 20 m (1.25e11 cells): np.unique on the keys; 2e5 m (1e26
+    # cells): the row-wise unique. All against voxels grouped in a Python dict.
+    rng = np.random.default_rng(5)
+    centres = rng.uniform(-spread_m, spread_m, (40, 3))
+    cloud = centres[rng.integers(0, 40, 3000)] + rng.uniform(-0.02, 0.02, (3000, 3))
+    voxel_m = 0.004
+    groups: dict[tuple, list] = {}
+    for point in cloud:
+        groups.setdefault(tuple(np.floor(point / voxel_m).astype(int)), []).append(point)
+    expected = np.array([np.mean(groups[key], axis=0) for key in sorted(groups)])
+    assert voxel_downsample(cloud, voxel_m) == pytest.approx(expected, rel=0, abs=1e-9)
+
+
 def test_statistical_outliers_hand_worked_rule():
     # 1-NN distances 1, 1, 1, 8: mean 2.75, std (ddof 1) 3.5, so the limit is
     # 2.75 + 1.5 * 3.5 = 8.0 (the far point stays, <=) and 2.75 + 1.0 * 3.5 = 6.25 (it goes)
