@@ -89,3 +89,23 @@ def test_a_sampler_folder_keeps_one_flat_model_object_and_inference_reads_its_ne
     folder = save_model(tmp_path / "velocity", velocity, velocity.build_modules(), resolution=16)
     assert json.loads((folder / CONFIG_FILE).read_text())["model"]["prediction"] == "v"
     assert load_model(folder).family.model_config.prediction == "v"
+
+
+def test_on_a_cpu_the_convolutions_are_channels_last_with_the_same_outputs(model_folder):
+    loaded = load_model(model_folder)
+    weights = [p for module in loaded.modules.values() for p in module.parameters()
+               if p.dim() == 4]
+    assert all(p.is_contiguous(memory_format=torch.channels_last) for p in weights)
+    # (a 1 x 1 kernel or one input channel is contiguous in both layouts)
+    assert any(not p.is_contiguous() for p in weights)
+    # the same network in the default (NCHW) layout, from the same weights
+    reference = UNetObjective(TINY).build_modules()
+    for name, module in reference.items():
+        module.load_state_dict({key: value.contiguous() for key, value
+                                in loaded.modules[name].state_dict().items()})
+        module.eval()
+    torch.manual_seed(1)
+    inputs = torch.rand(3, 2, 16, 16)
+    with torch.no_grad():
+        for name, module in reference.items():
+            assert torch.allclose(loaded.modules[name](inputs), module(inputs), atol=1e-5)

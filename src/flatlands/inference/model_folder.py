@@ -240,8 +240,13 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedMo
         raise FlatLandsDataError(folder / WEIGHTS_FILE, "does not fit the "
                                  f"{metadata['method']} model of {CONFIG_FILE}: "
                                  f"{str(error).splitlines()[0]}") from error
+    # on a CPU the convolutions run in channels-last order (oneDNN's native layout: no
+    # reorder around each convolution), 1.1-1.4x faster for every shipped network
+    # (benchmarks/bench_latency.py); the outputs agree to float32 rounding
+    layout = (torch.channels_last if torch.device(device).type == "cpu"
+              else torch.preserve_format)
     for module in modules.values():
-        module.to(device).eval()
+        module.to(device, memory_format=layout).eval()
     train = metadata.get("train")
     return LoadedModel(family=family, modules=modules, resolution=int(metadata["resolution"]),
                        train=train if isinstance(train, dict) else None, metadata=metadata,
