@@ -82,6 +82,10 @@ def test_round_trip_gives_identical_outputs(tmp_path):
     assert loaded.metadata["step"] == 5 and loaded.metadata["method"] == "tiny_checkpoint_test"
     assert all(not module.training for module in loaded.modules.values())
     inputs = (torch.rand(3, 1, 32, 32) > 0.5).float(), (torch.rand(3, 1, 32, 32) > 0.5).float()
+    # loaded for the CPU, the convolutions are channels-last: bit-identical to the saved
+    # modules in that layout
+    for module in modules.values():
+        module.to(memory_format=torch.channels_last)
     with torch.no_grad():
         expected = objective.predict(modules["generator"].eval(), *inputs)
         assert torch.equal(loaded.family.predict(loaded.generator, *inputs), expected)
