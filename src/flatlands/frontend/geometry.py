@@ -202,9 +202,10 @@ floor points, benchmarks/bench_latency.py; the answers do not depend on it)."""
 def mean_neighbour_distance(points: np.ndarray, k: int) -> np.ndarray:
     """Mean Euclidean distance of each point to its ``k`` nearest other points.
 
-    Exact k nearest neighbours from pykdtree's k-d tree, queried on every core (OpenMP):
-    on a frame's ~27,000 floor points it answers in half the time of SciPy's ``cKDTree``
-    with ``workers=-1`` on this 2-core CPU, with the same distances.
+    Exact k nearest neighbours from pykdtree's k-d tree, queried on OpenMP threads (every
+    core by default; as many as ``torch.set_num_threads`` set, in our measurements): on a
+    frame's ~27,000 floor points it answers in half the time of SciPy's ``cKDTree`` with
+    ``workers=-1`` on a 2-core CPU, with the same distances.
 
     Args:
         points: float64 ``(N, 3)``, finite, ``N > k``.

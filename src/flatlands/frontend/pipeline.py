@@ -9,11 +9,11 @@ Stages (each timed, see :attr:`FrameObservation.timings`):
 3. ``segmentation``: the floor mask, from the depth alone (``floor="geometric"``: the
    dominant roughly-horizontal plane below the camera) or from the image (``"segformer"``),
    restricted to pixels with a valid depth;
-   ``downsampling`` (voxel grid), ``outliers`` (statistical removal): the floor points
+4. ``downsampling`` (voxel grid), ``outliers`` (statistical removal): the floor points
    become a clean camera-frame point cloud;
-4. ``plane``: RANSAC floor plane (normal within ``max_normal_angle_deg`` of the image's
+5. ``plane``: RANSAC floor plane (normal within ``max_normal_angle_deg`` of the image's
    up), the validity filter, and the camera-to-floor frame;
-5. ``rasterisation``: the plane's inlier floor points and every other valid pixel (the
+6. ``rasterisation``: the plane's inlier floor points and every other valid pixel (the
    obstacle points) in the floor frame, onto the canonical 256 x 256 grid.
 
 A frame that cannot give a trustworthy observation (too little floor, a poor plane fit,
