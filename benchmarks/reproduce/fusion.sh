@@ -11,10 +11,10 @@ source "$(dirname "$0")/common.sh"
 SCENES=$([ $FULL = 1 ] && echo 10 || echo 2)
 FRAMES=$([ $FULL = 1 ] && echo 20 || echo 10)
 METHODS="all_floor unet pconv_unet fm_residual"
-flatlands e2e --from procedural --scenes "$SCENES" --trajectory --frames "$FRAMES" --seed 0 \
+flatlands e2e --from procedural --scenes "$SCENES" --trajectory --frames "$FRAMES" --seed 1 \
   --methods $METHODS -K 4 --quiet --out "$WORK/e2e/trajectory-$SCENES" >/dev/null
 cat "$WORK/e2e/trajectory-$SCENES/trajectory_study.md"
-flatlands e2e --from procedural --scenes "$SCENES" --trajectory --frames "$FRAMES" --seed 0 \
+flatlands e2e --from procedural --scenes "$SCENES" --trajectory --frames "$FRAMES" --seed 1 \
   --odometry-noise 0.02 0.5 --methods $METHODS -K 4 --quiet \
   --out "$WORK/e2e/trajectory-$SCENES-drift" >/dev/null
 echo "== with --odometry-noise 0.02 0.5"
