@@ -410,11 +410,9 @@ def fit_plane_ransac(
 
     batch = max(1, min(trials, _SCORE_BUDGET // len(scored)))
     best_count, best_normal, best_offset = -1, None, 0.0
-    done, needed = 0, float(trials)
-    while done < min(trials, needed):
-        left = trials - done if math.isinf(needed) else min(trials - done,
-                                                            math.ceil(needed - done))
-        size = min(_FIRST_BATCH if done == 0 else batch, batch, left)
+    done, limit = 0, trials  # limit: trials to run, lowered by the early stop
+    while done < limit:
+        size = min(min(_FIRST_BATCH, batch) if done == 0 else batch, limit - done)
         done += size
         triples = points[generator.integers(0, count, size=(size, 3))]  # (B, 3, 3)
         edge_a, edge_b = triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0]
@@ -436,6 +434,8 @@ def fit_plane_ransac(
         if counts[best] > best_count:
             best_count, best_normal, best_offset = int(counts[best]), normals[best], offsets[best]
             needed = ransac_trials_needed(best_count / len(scored), probability)
+            if math.isfinite(needed):
+                limit = min(trials, math.ceil(needed))
     if best_normal is None:
         if prior is not None:
             raise FrontEndError(

@@ -312,9 +312,8 @@ def observe_frame(
     if not valid.any():
         raise FrontEndError("the depth map has no valid measurement")
 
-    with single_threaded_blas():  # small products: see flatlands.frontend.threads
-        # every valid pixel once: the geometric segmenter's input, then floor and obstacles
-        cloud = backproject(depth, intrinsics, return_pixels=True)
+    # every valid pixel once: the geometric segmenter's input, then floor and obstacles
+    cloud = backproject(depth, intrinsics, return_pixels=True)
     lap("backprojection")
     mask = segment_floor(rgb, depth, intrinsics, floor, segmenter, config, cloud)
     if mask.shape != depth.shape:
