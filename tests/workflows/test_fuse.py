@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 import yaml
 from PIL import Image
+from tests.zoo.test_zoo import _entry, _unet_run
 
+from flatlands import zoo
 from flatlands.cli import main
 
 WIDTH, HEIGHT, FOCAL = 160, 120, 80.0
@@ -121,6 +123,22 @@ def test_two_views_fuse_where_the_world_puts_them(sequence, capsys):
     for name in ("variance.png", "trajectory.png"):
         assert (out / name).is_file()
     assert "fused 2 of 4 frames" in capsys.readouterr().out
+
+
+def test_a_learned_method_fuses_with_its_fusion_variant_unless_told(sequence, empty_zoo):
+    run = _unet_run(sequence)
+    zoo.ship_model(run, _entry("unet-one-view"))
+    zoo.ship_model(run, _entry("unet-multi-view", default=False), fusion_default=True)
+    argv = ["fuse", str(sequence / "rgb"), "--depth", str(sequence / "depth"), "--trajectory",
+            str(sequence / "trajectory.log"), "--depth-scale", "1000", "--intrinsics",
+            str(FOCAL), str(FOCAL), str(WIDTH / 2), str(HEIGHT / 2), "--method", "unet",
+            "--every", "4", "--quiet"]
+    for extra, expected in (([], str(empty_zoo / "unet-multi-view")),
+                            (["--checkpoint", "unet-one-view"], "unet-one-view")):
+        out = sequence / f"fused-{len(extra)}"
+        assert main([*argv, *extra, "--out", str(out)]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["checkpoint"] == expected and summary["completions"] == 1
 
 
 def test_a_malformed_trajectory_stops_with_its_line(sequence, capsys):

@@ -94,6 +94,25 @@ def test_a_new_default_replaces_the_old_one_and_ids_stay_unique(empty_zoo, tmp_p
         zoo.shipped_models()
 
 
+def test_a_fusion_variant_serves_fused_maps_and_any_shipped_id_is_a_checkpoint(
+        empty_zoo, tmp_path, capsys):
+    from flatlands.workflows.fuse import fusion_checkpoint
+
+    run = _unet_run(tmp_path)
+    zoo.ship_model(run, _entry("unet-one-view"))
+    assert zoo.fusion_model("unet") is None and fusion_checkpoint("unet") is None
+    zoo.ship_model(run, _entry("unet-multi-view", default=False), fusion_default=True)
+    assert zoo.fusion_model("unet").id == "unet-multi-view"
+    assert fusion_checkpoint("unet") == str(empty_zoo / "unet-multi-view")
+    assert zoo.fusion_model("pconv_unet") is None
+    assert zoo.default_model("unet", "open").id == "unet-one-view"  # single views keep theirs
+    assert create_method("unet", "unet-multi-view", conditioning="open").model.folder == (
+        empty_zoo / "unet-multi-view")
+    assert main(["models"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "[fuse default]" not in lines[0] and lines[1].endswith("[fuse default]")
+
+
 def test_an_ema_sampler_ships_only_its_average(empty_zoo, tmp_path):
     torch.manual_seed(0)
     objective = FlowMatchingObjective(

@@ -98,8 +98,9 @@ def add_method_arguments(parser: argparse.ArgumentParser, required: bool,
     parser.add_argument("--method", required=required,
                         help=method_help or "registered method (flatlands methods)")
     parser.add_argument("--checkpoint", default=None,
-                        help="model folder or training run of a learned method (default: "
-                        "the shipped model for the conditioning, flatlands models)")
+                        help="model folder, training run or shipped model id of a learned "
+                        "method (default: the shipped model for the conditioning, "
+                        "flatlands models)")
     parser.add_argument("--samples", "-K", type=POSITIVE_INT, default=samples_default,
                         help=samples_help or "samples K per observation (default: 1)")
     parser.add_argument("--seed", type=SEED, default=0, help="run seed (default: 0)")

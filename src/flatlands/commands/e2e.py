@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from pathlib import Path
 
 from flatlands.build.plan import SOURCE_KINDS
 from flatlands.build.runner import BuildConfig
@@ -102,6 +103,7 @@ def default_methods(conditioning: str) -> list[str]:
 def run_trajectories(args: argparse.Namespace) -> int:
     """``e2e --trajectory``: the fusion study (:mod:`flatlands.workflows.trajectory_study`)."""
     from flatlands.methods import create_method, method_classes
+    from flatlands.workflows.fuse import fusion_checkpoint
     from flatlands.workflows.trajectory_study import (
         TrajectoryStudyConfig,
         run_trajectory_study,
@@ -119,11 +121,12 @@ def run_trajectories(args: argparse.Namespace) -> int:
             options = {"conditioning": "open"}
             if cls is not None and cls.needs_checkpoint:
                 options["device"] = "cpu"
-            method = create_method(spec.name, spec.checkpoint, **options)
+            checkpoint = spec.checkpoint or fusion_checkpoint(spec.name)
+            method = create_method(spec.name, checkpoint, **options)
         except (KeyError, ValueError) as error:
             parser.error(str(error.args[0] if error.args else error))
         samples = args.samples if method.stochastic else 1
-        label = spec.name if spec.checkpoint is None else f"{spec.name} ({spec.checkpoint})"
+        label = spec.name if checkpoint is None else f"{spec.name} ({Path(checkpoint).name})"
         methods.append((label, method, samples))
     config = TrajectoryStudyConfig(scenes=args.scenes, frames=args.frames, seed=args.seed,
                                    profile=args.profile, odometry_noise_m=args.odometry_noise[0],

@@ -14,6 +14,7 @@ from flatlands.zoo import (
     ShippedModel,
     describe,
     frame_default,
+    fusion_model,
     render_card,
     ship_model,
     shipped_models,
@@ -56,6 +57,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--fp32", action="store_true", help="ship: keep float32 weights")
     parser.add_argument("--frame-default", action="store_true",
                         help="ship: the model of complete and demo without --method")
+    parser.add_argument("--fusion-default", action="store_true",
+                        help="ship: the model of its method on fused maps (fuse, e2e "
+                        "--trajectory) without --checkpoint, e.g. one trained on multi-view "
+                        "evidence")
     parser.add_argument("--not-default", action="store_true",
                         help="ship: do not make it the default of its method and conditioning")
     parser.set_defaults(func=run, _parser=parser)
@@ -72,8 +77,10 @@ def run(args: argparse.Namespace) -> int:
         print("no shipped models")
         return 0
     frame = frame_default()
+    fused = {getattr(fusion_model(model.method), "id", None) for model in models}
     for model in models:
-        print(describe(model) + (" [complete/demo default]" if model == frame else ""))
+        print(describe(model) + (" [complete/demo default]" if model == frame else "")
+              + (" [fuse default]" if model.id in fused else ""))
     print(f"{len(models)} models, {weights_megabytes():.1f} MB of weights")
     return 0
 
@@ -135,6 +142,7 @@ def _ship(args: argparse.Namespace) -> int:
         scores=_scores(args.score), default=not args.not_default)
     shipped = ship_model(args.run, entry, fp16=not args.fp32,
                          members=[Path(member) for member in args.member],
-                         frame_default=args.frame_default)
+                         frame_default=args.frame_default,
+                         fusion_default=args.fusion_default)
     print(describe(shipped))
     return 0

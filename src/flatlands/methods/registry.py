@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from flatlands.methods.base import CompletionMethod
-from flatlands.zoo import default_model, shipped_models
+from flatlands.zoo import default_model, folder_or_shipped, shipped_models
 
 _REGISTRY: dict[str, type[CompletionMethod]] = {}
 
@@ -52,8 +52,9 @@ def create_method(
     name: str, checkpoint: str | Path | None = None, *, conditioning: str = "paper",
     **options: Any
 ) -> CompletionMethod:
-    """Build the method ``name``; learned methods load weights from ``checkpoint``, or with
-    none from the default shipped model of the method for ``conditioning``
+    """Build the method ``name``; learned methods load weights from ``checkpoint`` (a model
+    folder, a training run or a shipped model id, :func:`flatlands.zoo.folder_or_shipped`),
+    or with none from the default shipped model of the method for ``conditioning``
     (:func:`flatlands.zoo.default_model`).
 
     Raises:
@@ -68,6 +69,7 @@ def create_method(
     if cls.needs_checkpoint:
         if checkpoint is None:
             checkpoint = shipped_checkpoint(name, conditioning)
+        checkpoint = folder_or_shipped(str(checkpoint))
         return cls.from_checkpoint(Path(checkpoint), **options)  # type: ignore[attr-defined]
     if checkpoint is not None:
         raise ValueError(f"method {name!r} takes no checkpoint")

@@ -33,6 +33,7 @@ from flatlands.report.config import ReportConfig
 from flatlands.workflows.end_to_end import MethodSpec
 from flatlands.workflows.multi_solution import run_study
 from flatlands.workflows.sweep import sweep
+from flatlands.zoo import folder_or_shipped
 
 PLAN_FILE = "benchmark.json"
 
@@ -122,7 +123,7 @@ def plan_methods(config: BenchmarkConfig) -> list[PlannedMethod]:
                 except ValueError as error:
                     raise FlatLandsDataError(spec.name, f"{error}; or give NAME=FOLDER or "
                                              "--checkpoints RUNS (uses RUNS/NAME)") from error
-        if checkpoint is not None and not Path(checkpoint).exists():
+        if checkpoint is not None and not Path(folder_or_shipped(checkpoint)).exists():
             raise FlatLandsDataError(checkpoint, f"no checkpoint folder for {spec.name}")
         planned.append(PlannedMethod(spec.name, checkpoint,
                                      config.samples if cls.stochastic else 1))

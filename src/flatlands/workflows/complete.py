@@ -191,8 +191,11 @@ def _check_arguments(task: CompleteTask, floor: str) -> None:
         if folder is not None and not Path(folder).is_dir() and not is_hub_id(folder):
             raise FlatLandsDataError(folder, f"{option} folder not found (give a model folder "
                                      "or a hub id such as owner/name)")
-    if task.checkpoint is not None and not Path(task.checkpoint).exists():
-        raise FlatLandsDataError(task.checkpoint, "--checkpoint not found")
+    from flatlands.zoo import folder_or_shipped
+
+    if task.checkpoint is not None and not Path(folder_or_shipped(task.checkpoint)).exists():
+        raise FlatLandsDataError(task.checkpoint, "--checkpoint not found (a model folder, a "
+                                 "training run or a shipped id: flatlands models)")
 
 
 def _build_method(task: CompleteTask) -> Any:

@@ -219,6 +219,15 @@ def default_method() -> tuple[str, str] | None:
     return None if model is None else (model.method, str(model.folder))
 
 
+def fusion_checkpoint(method: str) -> str | None:
+    """The folder of the shipped variant of ``method`` for fused maps
+    (:func:`flatlands.zoo.fusion_model`), else None (the method's own default serves)."""
+    from flatlands import zoo
+
+    model = zoo.fusion_model(method)
+    return None if model is None else str(model.folder)
+
+
 def _complete_task(task: FuseTask) -> Any:
     from flatlands.workflows.complete import CompleteTask, resolve_method
 
@@ -230,6 +239,8 @@ def _complete_task(task: FuseTask) -> Any:
         if chosen is None:
             raise FlatLandsDataError("--method", "no shipped model: give --method")
         method, checkpoint = chosen
+    elif checkpoint is None:
+        checkpoint = fusion_checkpoint(method)
     complete_task = CompleteTask(
         image=task.frames, out=task.out, method=method, checkpoint=checkpoint,
         samples=task.samples, seed=task.seed, steps=task.steps, guidance=task.guidance,

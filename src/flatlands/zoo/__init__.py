@@ -136,6 +136,17 @@ def frame_default(zoo: Path | None = None) -> ShippedModel | None:
     return next((m for m in models if m.conditioning == "open" and m.default), None)
 
 
+def fusion_model(method: str, zoo: Path | None = None) -> ShippedModel | None:
+    """The variant of ``method`` that fused maps (``flatlands fuse``, ``e2e --trajectory``)
+    use with no checkpoint: the index's ``fusion_default`` for it (e.g. one trained on
+    multi-view evidence, chosen when it was shipped); None where the index names none, and
+    the method's default for the open conditioning serves."""
+    folder = ZOO_DIR if zoo is None else Path(zoo)
+    chosen = _index(folder).get("fusion_default", {}).get(method)
+    return next((model for model in shipped_models(folder)
+                 if model.id == chosen and model.method == method), None)
+
+
 def _index(folder: Path) -> dict[str, Any]:
     path = folder / INDEX_FILE
     return read_json(path) if path.is_file() else {"models": []}
@@ -205,13 +216,14 @@ def _subfolder(files: Mapping[str, Any]) -> Any:
 
 def ship_model(run: str | Path | None, entry: ShippedModel, *, fp16: bool = True,
                zoo: Path | None = None, members: Sequence[str | Path] = (),
-               frame_default: bool = False) -> ShippedModel:
+               frame_default: bool = False, fusion_default: bool = False) -> ShippedModel:
     """Write ``run``'s inference model into the zoo as ``entry.id`` and add it to the index.
 
     The folder holds only what inference loads (the sampling network; no discriminator, no
     online weights of an EMA run, no training state). A LaMa ensemble gives its
     ``members`` (model folders or runs) instead of ``run``, shipped as ``member_<i>``.
-    ``frame_default`` makes it the model of ``complete`` and ``demo`` without ``--method``.
+    ``frame_default`` makes it the model of ``complete`` and ``demo`` without ``--method``;
+    ``fusion_default`` the model of its method on fused maps (:func:`fusion_model`).
 
     Returns:
         ``entry`` with ``parameters``, ``resolution`` and ``dtype`` taken from the model.
@@ -239,6 +251,8 @@ def ship_model(run: str | Path | None, entry: ShippedModel, *, fp16: bool = True
     index = {key: value for key, value in _index(folder).items() if key != "models"}
     if frame_default:
         index["frame_default"] = shipped.id
+    if fusion_default:
+        index["fusion_default"] = {**index.get("fusion_default", {}), shipped.method: shipped.id}
     atomic_write_json(folder / INDEX_FILE,
                       {**index, "models": [model.to_dict() for model in [*models, shipped]]})
     return shipped
@@ -272,19 +286,22 @@ CARD_END = "<!-- end of models -->"
 def render_card(models: Sequence[ShippedModel]) -> str:
     """The generated part of the model card: one section per shipped model with its facts,
     the commands that rebuild it and its scores (Markdown, between :data:`CARD_BEGIN`
-    and :data:`CARD_END`)."""
+    and :data:`CARD_END`); the default column says ``fuse`` for a method's variant for fused
+    maps (:func:`fusion_model`)."""
     lines = [CARD_BEGIN, ""]
     if not models:
         lines += ["No model ships yet.", ""]
     for model in models:
         minutes = "–" if model.train_minutes is None else f"{model.train_minutes:.0f} min"
+        fused = getattr(fusion_model(model.method), "id", None) == model.id
+        default = "yes" if model.default else "fuse" if fused else "no"
         lines += [f"### `{model.id}`", "",
                   "| method | conditioning | resolution | parameters | weights | steps | "
                   "train time | default |",
                   "|---|---|---|---|---|---|---|---|",
                   f"| `{model.method}` | {model.conditioning} | {model.resolution} x "
                   f"{model.resolution} | {model.parameters / 1e6:.2f} M | {model.dtype} | "
-                  f"{model.steps} | {minutes} | {'yes' if model.default else 'no'} |", "",
+                  f"{model.steps} | {minutes} | {default} |", "",
                   f"Training data: {model.data}", ""]
         if model.rebuild:
             lines += ["Rebuild:", "", "```bash", *model.rebuild, "```", ""]
@@ -311,6 +328,7 @@ __all__ = [
     "describe",
     "folder_or_shipped",
     "frame_default",
+    "fusion_model",
     "model_by_id",
     "render_card",
     "ship_model",
