@@ -9,7 +9,9 @@ import math
 
 import numpy as np
 import pytest
+from tests.zoo.test_zoo import _entry, _unet_run
 
+from flatlands import zoo
 from flatlands.cli import main
 from flatlands.scenes.scene import BEVScene, SceneMetadata
 from flatlands.workflows.trajectory_study import (
@@ -115,6 +117,18 @@ def test_the_study_runs_end_to_end_and_repeats_under_its_seed(tmp_path, capsys):
     text = (report / "report.md").read_text()
     assert "## Fusion along trajectories" in text and "| all_floor | 1 |" in text
     assert (report / "figures" / "trajectories_00.png").is_file()
+
+
+def test_the_study_completes_with_the_fusion_variant_and_names_it(tmp_path, empty_zoo):
+    run = _unet_run(tmp_path)
+    zoo.ship_model(run, _entry("unet-one-view"))
+    zoo.ship_model(run, _entry("unet-multi-view", default=False), fusion_default=True)
+    assert main(["e2e", "--from", "procedural", "--scenes", "1", "--trajectory", "--frames",
+                 "2", "--seed", "3", "--methods", "unet", "unet=unet-one-view", "--goals",
+                 "5", "--quiet", "--out", str(tmp_path / "study")]) == 0
+    study = json.loads((tmp_path / "study" / "trajectory_study.json").read_text())
+    assert [entry["method"] for entry in study["methods"]] == [
+        "unet (unet-multi-view)", "unet (unet-one-view)"]
 
 
 def test_trajectory_needs_procedural_scenes(tmp_path):

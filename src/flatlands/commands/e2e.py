@@ -126,7 +126,8 @@ def run_trajectories(args: argparse.Namespace) -> int:
         except (KeyError, ValueError) as error:
             parser.error(str(error.args[0] if error.args else error))
         samples = args.samples if method.stochastic else 1
-        label = spec.name if checkpoint is None else f"{spec.name} ({Path(checkpoint).name})"
+        shown = spec.checkpoint or (checkpoint and Path(checkpoint).name)  # a shipped id
+        label = f"{spec.name} ({shown})" if shown else spec.name
         methods.append((label, method, samples))
     config = TrajectoryStudyConfig(scenes=args.scenes, frames=args.frames, seed=args.seed,
                                    profile=args.profile, odometry_noise_m=args.odometry_noise[0],
