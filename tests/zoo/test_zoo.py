@@ -156,7 +156,9 @@ def test_models_command_lists_and_ships_with_scores(empty_zoo, tmp_path, capsys)
     valid = np.ones((256, 256), bool)
     unobserved = valid.copy()
     unobserved[150:, 100:160] = False
-    obs = Observation(obs_id="o1", floor=valid.copy(), observed_floor=valid & ~unobserved,
+    floor = valid.copy()
+    floor[:40] = False  # a wall band in U: All-Floor's IoU on U is floor cells / U cells
+    obs = Observation(obs_id="o1", floor=floor, observed_floor=floor & ~unobserved,
                       unobserved=unobserved, valid=valid, split="test", source="ScanNet")
     write_release([obs], tmp_path / "release")
     evaluated = tmp_path / "eval"
@@ -164,8 +166,12 @@ def test_models_command_lists_and_ships_with_scores(empty_zoo, tmp_path, capsys)
                  "--checkpoint", str(run), "--conditioning", "open", "--out", str(evaluated),
                  "--quiet"]) == 0
     iou = json.loads((evaluated / "summary.json").read_text())["fidelity"]["ID"]["iou"][0]
+    baseline = tmp_path / "all_floor"
+    assert main(["evaluate", "--data", str(tmp_path / "release"), "--method", "all_floor",
+                 "--conditioning", "open", "--out", str(baseline), "--quiet"]) == 0
     assert main(["models", "ship", str(run), "--id", "unet-cli", "--data-description", "tiny",
-                 "--score", f"tiny={evaluated}", "--rebuild", "flatlands train x"]) == 0
+                 "--score", f"tiny={evaluated}@{baseline}", "--rebuild", "flatlands train x"]
+                ) == 0
     capsys.readouterr()
     assert main(["models"]) == 0
     printed = capsys.readouterr().out
@@ -173,4 +179,8 @@ def test_models_command_lists_and_ships_with_scores(empty_zoo, tmp_path, capsys)
     assert f"tiny IoU {iou:.3f}" in printed
     entry = zoo.model_by_id("unet-cli")
     assert entry.scores["tiny"]["iou"] == pytest.approx(iou, abs=1e-4)
+    floor_iou = (floor & unobserved).sum() / unobserved.sum()
+    assert entry.scores["tiny"]["all_floor_iou"] == round(floor_iou, 4)
+    # from the IoUs as evaluated, not from their four-decimal roundings
+    assert entry.scores["tiny"]["error_removed"] == round(1 - (1 - iou) / (1 - floor_iou), 4)
     assert entry.rebuild == ("flatlands train x",) and entry.steps == 123

@@ -93,7 +93,7 @@ def _fidelity(folder: str) -> tuple[dict[str, float], int]:
 
     def mean(block: dict[str, Any], key: str) -> float | None:
         value = block.get(key, [None])[0]
-        return None if value is None or value != value else round(float(value), 4)  # NaN
+        return None if value is None or value != value else float(value)  # NaN
 
     values = {key: mean(first, key) for key in SCORE_KEYS}
     if int(summary.get("samples", 1)) > 1:
@@ -105,7 +105,8 @@ def _fidelity(folder: str) -> tuple[dict[str, float], int]:
 def _scores(items: list[str]) -> dict[str, dict[str, float]]:
     """``NAME=EVAL[@BASELINE]`` items -> scores; with a baseline (All-Floor's evaluation
     on the same observations) also ``all_floor_iou`` and ``error_removed`` =
-    1 - (1 - IoU) / (1 - IoU_all_floor)."""
+    1 - (1 - IoU) / (1 - IoU_all_floor), from the IoUs as evaluated; each value is stored
+    to four decimals."""
     scores: dict[str, dict[str, float]] = {}
     for item in items:
         name, sep, folders = item.partition("=")
@@ -119,8 +120,8 @@ def _scores(items: list[str]) -> dict[str, dict[str, float]]:
                 raise FlatLandsDataError(f"--score {item}", f"the baseline scored {base_count} "
                                          f"observations, the model {count}")
             values["all_floor_iou"] = base["iou"]
-            values["error_removed"] = round(1 - (1 - values["iou"]) / (1 - base["iou"]), 4)
-        scores[name] = {**values, "n": count}
+            values["error_removed"] = 1 - (1 - values["iou"]) / (1 - base["iou"])
+        scores[name] = {**{key: round(value, 4) for key, value in values.items()}, "n": count}
     return scores
 
 
