@@ -9,12 +9,12 @@
 #
 # Small (default): a 100-scene procedural build, every 4th observation of each set (the
 # 50-step samplers: 4 of each), about 20 minutes on 2 cores and 15 more per 50-step
-# sampler. --full: the card's 1000-scene build; the deterministic methods and the LaMa
-# ensemble (K = 4, one network pass per member) on the full sets; the samplers (K = 4,
-# their default settings) with All-Floor and the U-Net on the card's subsets: the
-# residual samplers on every 8th procedural test, every 2nd KTH and every IPA
-# observation, the 50-step samplers (about 45 s per observation here) on every 32nd, 8th
-# and 8th.
+# sampler. --full: the card's 1000-scene build; the deterministic methods, uniform_random
+# and the LaMa ensemble (K = 4, one network pass per member) on the full sets (about 12
+# minutes here); the samplers (K = 4, their default settings) with All-Floor and the U-Net
+# on the card's subsets: the residual samplers on every 8th procedural test, every 2nd KTH
+# and every IPA observation (about 26 minutes), the 50-step samplers (about 45 s per
+# observation here, some 6 hours for the three) on every 32nd, 8th and 8th.
 source "$(dirname "$0")/common.sh"
 procedural_store
 real_maps
@@ -81,10 +81,10 @@ if [ $FULL = 0 ]; then
   show small-fifty-step all_floor unet lama_ensemble diffusion flow_matching fm_xattn
   open_trained_unet small 4 4 4
 else
-  score full 1 1 1 $DETERMINISTIC lama_ensemble
+  score full 1 1 1 $DETERMINISTIC uniform_random lama_ensemble
   score residual 8 2 1 all_floor unet uniform_random fm_residual fm_residual_distilled
   score fifty-step 32 8 8 all_floor unet diffusion flow_matching fm_xattn
-  show full $DETERMINISTIC lama_ensemble
+  show full $DETERMINISTIC uniform_random lama_ensemble
   show residual all_floor unet uniform_random fm_residual fm_residual_distilled
   show fifty-step all_floor unet diffusion flow_matching fm_xattn
   open_trained_unet full 1 1 1
