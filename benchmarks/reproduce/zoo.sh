@@ -13,8 +13,9 @@
 # and the LaMa ensemble (K = 4, one network pass per member) on the full sets (about 12
 # minutes here); the samplers (K = 4, their default settings) with All-Floor and the U-Net
 # on the card's subsets: the residual samplers on every 8th procedural test, every 2nd KTH
-# and every IPA observation (about 26 minutes), the 50-step samplers (about 45 s per
-# observation here, some 6 hours for the three) on every 32nd, 8th and 8th.
+# and every IPA observation (about 26 minutes), the 50-step samplers on every 32nd, 8th
+# and 8th (16–45 s per observation on the machines here: 22 min for diffusion in one
+# conditioning, some 2–6 hours for the three in both).
 source "$(dirname "$0")/common.sh"
 procedural_store
 real_maps
