@@ -17,6 +17,8 @@ from flatlands.scenes.scene import BEVScene, SceneMetadata
 from flatlands.workflows.trajectory_study import (
     MIN_PATH_M,
     _noisy,
+    free_space_scores,
+    recall_cell,
     robot_path,
     truth_on_map,
 )
@@ -91,6 +93,31 @@ def test_odometry_drift_is_a_random_walk_from_the_first_pose():
         np.testing.assert_allclose(moved[:3, :3] @ moved[:3, :3].T, np.eye(3), atol=1e-12)
 
 
+def test_free_space_scores_count_the_never_observed_cells_a_planner_would_use():
+    nan = math.nan
+    probability = np.array([[nan, 0.9, 0.5, 1.0],
+                            [0.8, 0.79, nan, 0.2],
+                            [1.0, 1.0, 1.0, 1.0]])
+    observed = np.zeros((3, 4), dtype=bool)
+    observed[2] = True                     # seen cells are not scored, whatever their P
+    region = np.ones((3, 4), dtype=bool)
+    region[1, 3] = False
+    floor = np.array([[1, 1, 0, 0], [1, 1, 1, 0], [1, 0, 1, 1]], dtype=bool)
+    scores = free_space_scores(probability, observed, floor, region)
+    # marked free (P >= 0.8): (0, 1) floor, (0, 3) not, (1, 0) floor; the truly floor
+    # never observed cells: (0, 0), (0, 1), (1, 0), (1, 1), (1, 2) -- NaN is never free
+    assert scores["free_precision"] == pytest.approx(2 / 3)
+    assert scores["free_recall"] == pytest.approx(2 / 5)
+    cells, floors = scores["pbin"]["cells"], scores["pbin"]["floor"]
+    assert sum(cells) == 7 and sum(floors) == 5
+    # P = 0 (the two NaN cells), 0.5, 0.79, 0.8, 0.9 and 1 in bins 0, 5, 7, 8, 9 and 12
+    assert [i for i, n in enumerate(cells) if n] == [0, 5, 7, 8, 9, 12]
+    assert floors[0] == 2 and floors[12] == 0 and floors[8] == 1
+    nothing = free_space_scores(np.full((3, 4), 0.5), observed, floor, region)
+    assert math.isnan(nothing["free_precision"]) and nothing["free_recall"] == 0
+    assert recall_cell(nan, nan) == "–" and recall_cell(0.25, 0.99) == "0.250 (t = 0.99)"
+
+
 def test_the_study_runs_end_to_end_and_repeats_under_its_seed(tmp_path, capsys):
     command = ["e2e", "--from", "procedural", "--scenes", "1", "--trajectory", "--frames",
                "4", "--seed", "3", "--methods", "all_floor", "--goals", "10", "--quiet"]
@@ -108,6 +135,12 @@ def test_the_study_runs_end_to_end_and_repeats_under_its_seed(tmp_path, capsys):
     # everything the robot observed stays in the completed map, so completion can only add
     # floor: with All-Floor every truly free goal near the path is reachable
     assert row["paths_completed"]["found"] >= row["paths_observed"]["found"]
+    # All-Floor completes every never observed cell in a window with P = 1: its free
+    # precision is the floor share of its P = 1 bin, and it marks no cell below that
+    assert row["pbin"]["cells"][1:-1] == [0] * (len(row["pbin"]["cells"]) - 2)
+    assert row["free_precision"] == pytest.approx(
+        row["pbin"]["floor"][-1] / row["pbin"]["cells"][-1])
+    assert 0 < row["free_recall"] <= 1
     assert "all_floor: final IoU" in capsys.readouterr().out
     assert "| all_floor | 1 | 1 |" in (tmp_path / "a" / "trajectory_study.md").read_text()
     assert not math.isnan(entry["means"]["final_iou"])

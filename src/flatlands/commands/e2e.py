@@ -138,7 +138,9 @@ def run_trajectories(args: argparse.Namespace) -> int:
         print(f"{entry['method']}: final IoU {means['final_iou']:.3f} observed, "
               f"{means['final_iou_completed']:.3f} completed; frames saved "
               f"{means['frames_saved']:.0%}; feasible paths {means['feasible_observed']:.0%} "
-              f"observed, {means['feasible_completed']:.0%} completed")
+              f"observed, {means['feasible_completed']:.0%} completed; free precision "
+              f"{means['free_precision']:.3f} at recall {means['free_recall']:.3f} on the "
+              "never observed cells")
     print(f"tables in {args.out}/trajectory_study.md")
     return 0
 

@@ -294,13 +294,18 @@ def trajectory_table(study: dict[str, Any]) -> str:
              f"frames each, odometry noise {config['odometry_noise_m']} m / "
              f"{config['odometry_noise_deg']} deg per step.", "",
              "| method | K | final IoU, observed | final IoU, completed | frames saved | "
-             "feasible paths, observed | feasible paths, completed |",
-             "|---|---|---|---|---|---|---|"]
+             "feasible paths, observed | feasible paths, completed | free precision / recall, "
+             "never observed |",
+             "|---|---|---|---|---|---|---|---|"]
     for entry in study["methods"]:
         means = entry["means"]
+        # studies written before the free-space scores (issue 16) have none
+        free = (f"{means['free_precision']:.3f} / {means['free_recall']:.3f}"
+                if "free_precision" in means else "–")
         lines.append(f"| {entry['method']} | {entry['samples']} | {means['final_iou']:.3f} | "
                      f"{means['final_iou_completed']:.3f} | {means['frames_saved']:.0%} | "
-                     f"{means['feasible_observed']:.0%} | {means['feasible_completed']:.0%} |")
+                     f"{means['feasible_observed']:.0%} | {means['feasible_completed']:.0%} | "
+                     f"{free} |")
     return "\n".join(lines)
 
 

@@ -21,6 +21,12 @@ feasibility at the last pose for
 the observed map alone and on the completed map; both know the cells the robot drove
 through (its trail, :data:`ROBOT_RADIUS_M` wide) as free, since the camera never sees the
 floor under and just ahead of itself.
+
+The planner's view of the final map (issue 16) on the cells the robot never observed within
+the region: of those its map marks free (completed P(floor) >= the free threshold, 0.8:
+``flatlands fuse``'s rule) the share truly floor (free precision) and of those truly floor
+the share marked (free recall), per scene; and pooled over the scenes the free-space curve
+of P (:mod:`flatlands.evaluation.calibration`) and its highest recall at precision 0.98.
 """
 
 from __future__ import annotations
@@ -35,6 +41,14 @@ import numpy as np
 from scipy import ndimage
 
 from flatlands.errors import FlatLandsDataError
+from flatlands.evaluation.calibration import (
+    HISTOGRAM_KEYS,
+    free_curve,
+    histogram,
+    pooled,
+    recall_at_precision,
+)
+from flatlands.evaluation.scoring import FREE_THRESHOLD
 from flatlands.files import atomic_write_json, atomic_write_text
 from flatlands.grid import CELL_SIZE_M
 from flatlands.report.results import TRAJECTORY_STUDY_FILE
@@ -176,6 +190,34 @@ def corridor(grid: Any, poses: list[Any], radius_m: float) -> np.ndarray:
     return ndimage.distance_transform_edt(centres) * CELL_SIZE_M <= radius_m
 
 
+def free_space_scores(probability: np.ndarray, observed: np.ndarray, floor: np.ndarray,
+                      region: np.ndarray, free_threshold: float = FREE_THRESHOLD
+                      ) -> dict[str, Any]:
+    """The final map's free precision and recall on ``region & ~observed`` and the
+    probability histogram of those cells (for the pooled curve).
+
+    Args:
+        probability: float ``(H, W)`` completed P(floor), NaN where never completed (an
+            unknown cell: never free, P 0 in the histogram).
+        observed, floor, region: bool ``(H, W)``: cells ever observed, the truth F*, the
+            scored region.
+        free_threshold: a completed cell is free where P >= this.
+
+    Returns:
+        ``free_precision`` and ``free_recall`` (NaN where nothing is marked / truly free)
+        and ``pbin`` (:func:`flatlands.evaluation.calibration.histogram`, lists).
+    """
+    unseen = region & ~observed
+    p = np.nan_to_num(probability, nan=0.0)
+    marked = unseen & (p >= free_threshold)
+    truly = unseen & floor
+    correct = int((marked & truly).sum())
+    counts = histogram(p[None], floor[None], unseen[None])
+    return {"free_precision": correct / int(marked.sum()) if marked.any() else math.nan,
+            "free_recall": correct / int(truly.sum()) if truly.any() else math.nan,
+            "pbin": {key: counts[key][0].tolist() for key in HISTOGRAM_KEYS}}
+
+
 def study_scene(index: int, config: TrajectoryStudyConfig, method: Any, samples: int
                 ) -> dict[str, Any] | None:
     """Drive, fuse and score one scene (None: no long enough path)."""
@@ -260,7 +302,8 @@ def study_scene(index: int, config: TrajectoryStudyConfig, method: Any, samples:
                 np.diff([p[0] for p in path]), np.diff([p[1] for p in path])))),
             **curves, "frames_to_final_iou": reached,
             "frames_saved": 1.0 - reached / len(snapshots),
-            "paths_observed": asdict(observed_plan), "paths_completed": asdict(completed_plan)}
+            "paths_observed": asdict(observed_plan), "paths_completed": asdict(completed_plan),
+            **free_space_scores(grid.completed, grid.observed(), floor, region)}
 
 
 def _mean(values: list[float]) -> float:
@@ -269,7 +312,10 @@ def _mean(values: list[float]) -> float:
 
 
 def method_means(rows: list[dict[str, Any]]) -> dict[str, float]:
-    """A method's figures averaged over the scenes."""
+    """A method's figures averaged over the scenes, and the pooled free-space curve's
+    highest recall at precision 0.98 (``recall_at_098``, NaN where no point reaches it;
+    ``threshold_at_098`` its t)."""
+    point = recall_at_precision(free_curve(pooled(rows)))
     return {
         "final_iou": _mean([row["iou"][-1] for row in rows]),
         "final_iou_completed": _mean([row["iou_completed"][-1] for row in rows]),
@@ -278,7 +324,16 @@ def method_means(rows: list[dict[str, Any]]) -> dict[str, float]:
         "feasible_completed": _mean([row["paths_completed"]["feasible"] for row in rows]),
         "length_ratio_completed": _mean([row["paths_completed"]["length_ratio"]
                                          for row in rows]),
+        "free_precision": _mean([row["free_precision"] for row in rows]),
+        "free_recall": _mean([row["free_recall"] for row in rows]),
+        "recall_at_098": point["recall"], "threshold_at_098": point["threshold"],
     }
+
+
+def recall_cell(recall: float, threshold: float) -> str:
+    """A table cell for a curve's recall at precision 0.98: ``0.123 (t = 0.99)``, or an en
+    dash where no point reaches it."""
+    return "–" if math.isnan(recall) else f"{recall:.3f} (t = {threshold:g})"
 
 
 def render_markdown(summary: dict[str, Any]) -> str:
@@ -291,11 +346,15 @@ def render_markdown(summary: dict[str, Any]) -> str:
         f"{config['frames']} frames each along a path through the free space, odometry noise "
         f"{config['odometry_noise_m']} m / {config['odometry_noise_deg']} deg per step; the "
         f"window at the camera completed after every frame; scored within "
-        f"{CORRIDOR_RADIUS_M} m of the path.",
+        f"{CORRIDOR_RADIUS_M} m of the path. Free precision / recall: on the final map's "
+        f"never observed cells, those marked free (completed P(floor) >= {FREE_THRESHOLD}) "
+        "that are truly floor / the truly floor ones marked, per scene; recall at precision "
+        "0.98: the pooled free-space curve's (its t).",
         "",
         "| method | K | scenes | final IoU, observed | final IoU, completed | frames saved | "
-        "feasible paths, observed | feasible paths, completed | path length / shortest |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "feasible paths, observed | feasible paths, completed | path length / shortest | "
+        "free precision / recall | recall at precision 0.98 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for entry in summary["methods"]:
         means = entry["means"]
@@ -303,18 +362,22 @@ def render_markdown(summary: dict[str, Any]) -> str:
             f"| {entry['method']} | {entry['samples']} | {len(entry['scenes'])} | "
             f"{means['final_iou']:.3f} | {means['final_iou_completed']:.3f} | "
             f"{means['frames_saved']:.0%} | {means['feasible_observed']:.0%} | "
-            f"{means['feasible_completed']:.0%} | {means['length_ratio_completed']:.3f} |")
+            f"{means['feasible_completed']:.0%} | {means['length_ratio_completed']:.3f} | "
+            f"{means['free_precision']:.3f} / {means['free_recall']:.3f} | "
+            f"{recall_cell(means['recall_at_098'], means['threshold_at_098'])} |")
     for entry in summary["methods"]:
         lines += ["", f"## {entry['method']}", "",
                   "| scene | path (m) | IoU observed | IoU completed | frames to the final "
-                  "observed IoU | feasible, observed | feasible, completed |",
-                  "|---|---|---|---|---|---|---|"]
+                  "observed IoU | feasible, observed | feasible, completed | free precision "
+                  "/ recall |",
+                  "|---|---|---|---|---|---|---|---|"]
         for row in entry["scenes"]:
             lines.append(
                 f"| {row['scene']} | {row['path_m']:.1f} | {row['iou'][-1]:.3f} | "
                 f"{row['iou_completed'][-1]:.3f} | {row['frames_to_final_iou']} of "
                 f"{row['frames']} | {row['paths_observed']['feasible']:.0%} | "
-                f"{row['paths_completed']['feasible']:.0%} |")
+                f"{row['paths_completed']['feasible']:.0%} | {row['free_precision']:.3f} / "
+                f"{row['free_recall']:.3f} |")
     return "\n".join(lines) + "\n"
 
 
