@@ -1,6 +1,6 @@
 """The results' reproduce scripts: every README results table names one that exists, each
-answers ``--help`` and refuses an unknown option, and the table printer is right on a
-hand-made evaluation."""
+answers ``--help`` and refuses an unknown option, and the table printer and the unseen
+non-floor statistics are right on hand-made cases."""
 
 from __future__ import annotations
 
@@ -11,7 +11,10 @@ import re
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from flatlands.observation import Observation
 
 ROOT = Path(__file__).resolve().parents[1]
 REPRODUCE = ROOT / "benchmarks" / "reproduce"
@@ -53,8 +56,8 @@ def test_a_script_answers_help_and_refuses_unknown_options(script: Path,
     assert not any(tmp_path.iterdir()), "the refused run wrote something"
 
 
-def _table_module():
-    spec = importlib.util.spec_from_file_location("reproduce_table", REPRODUCE / "table.py")
+def _module(name: str):
+    spec = importlib.util.spec_from_file_location(f"reproduce_{name}", REPRODUCE / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -74,7 +77,7 @@ def _summary(folder: Path, iou: float, id_n: int, ood_n: int, best: tuple[float,
 
 
 def test_the_table_on_hand_made_evaluations(tmp_path: Path) -> None:
-    table = _table_module()
+    table = _module("table")
     _summary(tmp_path / "all_floor" / "a", 0.8, 3, 1, (0.8, 0.8))
     _summary(tmp_path / "unet" / "a", 0.85, 3, 1, (0.9, 0.5))
     pattern = str(tmp_path / "{method}" / "a")
@@ -87,3 +90,22 @@ def test_the_table_on_hand_made_evaluations(tmp_path: Path) -> None:
     assert table.table(["unet"], [("set", pattern)], "iou_best").splitlines()[-1] == \
         "| unet | 0.800 |"
     assert table.table(["unet"], [("set", pattern)], "n").splitlines()[-1] == "| unet | 4 |"
+
+
+def test_the_unseen_non_floor_statistics_on_a_hand_made_observation() -> None:
+    stats = _module("unseen_nonfloor").statistics
+    # 20 x 40 cells, all valid; floor but for a wall at column 20 and a block at 30-39;
+    # the camera saw columns 0-4 (all floor), the rest is M_eval (700 cells, 220 not floor)
+    floor = np.ones((20, 40), dtype=bool)
+    floor[:, 20] = floor[:, 30:] = False
+    observed_floor = np.zeros_like(floor)
+    observed_floor[:, :5] = True
+    obs = Observation("hand", floor, np.ones_like(floor), observed_floor, ~observed_floor)
+    result = stats([obs])
+    assert result["observed"] == pytest.approx(5 / 40) and result["nonfloor"] == 220
+    # cells from true floor: the wall 1, the block's columns 1 .. 10
+    assert list(result["near"]) == [20 + 20, 20 + 60, 20 + 160]
+    # column c lies c - 4 cells (of 25.6 per m) from F_obs: 5-16 within 0.5 m, 17-29 (with
+    # the wall) within 1 m, the block 1-2 m away
+    assert list(result["band_cells"]) == [240, 260, 200, 0, 0, 0]
+    assert list(result["band_floor"]) == [240, 240, 0, 0, 0, 0]

@@ -9,6 +9,11 @@
 #
 # Small (default): a 100-scene build, every 4th observation of each. --full: the card's
 # build, every 8th procedural test and every 2nd KTH observation (127 and 125).
+#
+# Then why KTH's target is out of reach: what M_eval's non-floor cells are and how far
+# floor lies from F_obs (unseen_nonfloor.py), and the curves on multi-view KTH evidence
+# (the KTH build with --extra-views 2 and 8: views from up to 8 earlier poses behind the
+# camera united, as a robot that has looked from more places has them).
 source "$(dirname "$0")/common.sh"
 procedural_store
 real_maps
@@ -38,5 +43,28 @@ for method in all_floor unet pconv_unet fm_residual fm_residual-euler-1; do
   for set in kth proc; do
     echo "== $method on $set: the free-space curve"
     sed -n '/^## Free-space curve/,/^## /p' "$OUT/$method/$set/tables.md" | sed '$d'
+  done
+done
+
+echo "== what the non-floor cells of M_eval are (KTH, then the multi-view KTH builds)"
+for n in 2 8; do
+  [ -f "$WORK/data/kth_mv$n/stats.json" ] || flatlands build --from rosmap \
+    "$SHARED/real_maps/kth" --source-name KTH --ood-source KTH --extra-views $n --quiet \
+    --out "$WORK/data/kth_mv$n"
+done
+python "$HERE/unseen_nonfloor.py" "$KTH" "$WORK/data/kth_mv2" "$WORK/data/kth_mv8" \
+  --every "$EVERY_KTH"
+for n in 2 8; do
+  for method in all_floor unet fm_residual; do
+    echo "evaluating $method on kth_mv$n"
+    flatlands evaluate --data "$WORK/data/kth_mv$n" --split all --every "$EVERY_KTH" \
+      --method $method -K 4 --conditioning open --quiet --out "$OUT/$method/kth_mv$n" >/dev/null
+  done
+  flatlands evaluate --data "$WORK/data/kth_mv$n" --split all --every "$EVERY_KTH" \
+    --method unet --checkpoint unet-mv2-open-128 -K 4 --conditioning open --quiet \
+    --out "$OUT/unet-mv2/kth_mv$n" >/dev/null
+  for method in all_floor unet unet-mv2 fm_residual; do
+    echo "== $method on kth_mv$n: the free-space curve"
+    sed -n '/^## Free-space curve/,/^## /p' "$OUT/$method/kth_mv$n/tables.md" | sed '$d'
   done
 done
