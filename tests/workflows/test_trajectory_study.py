@@ -167,3 +167,18 @@ def test_the_study_completes_with_the_fusion_variant_and_names_it(tmp_path, empt
 def test_trajectory_needs_procedural_scenes(tmp_path):
     with pytest.raises(SystemExit):
         main(["e2e", "--from", "procedural", "--trajectory", "--out", str(tmp_path)])
+
+
+def test_the_report_reads_studies_written_before_the_free_space_scores():
+    from flatlands.report.build import trajectory_table
+
+    means = {"final_iou": 0.4, "final_iou_completed": 0.8, "frames_saved": 0.5,
+             "feasible_observed": 0.25, "feasible_completed": 0.5}
+    study = {"config": {"scenes": 1, "seed": 1, "frames": 4, "odometry_noise_m": 0.0,
+                        "odometry_noise_deg": 0.0},
+             "methods": [{"method": "old", "samples": 1, "means": means},
+                         {"method": "new", "samples": 4, "means": {
+                             **means, "free_precision": 0.9, "free_recall": 0.75}}]}
+    rows = trajectory_table(study).splitlines()[-2:]
+    assert rows == ["| old | 1 | 0.400 | 0.800 | 50% | 25% | 50% | – |",
+                    "| new | 4 | 0.400 | 0.800 | 50% | 25% | 50% | 0.900 / 0.750 |"]
