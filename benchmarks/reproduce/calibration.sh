@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # README "Free-space calibration": free precision / recall at the default rule and the
 # free-space curve of the shipped U-Net, PConv-UNet and fm_residual (K = 4, Heun 5 and
-# Euler 1) against All-Floor on KTH and the procedural test split, open conditioning
-# (the curve and the reliability diagram are in each evaluation's tables.md; flatlands
-# report draws them). Needs the shared real maps.
+# Euler 1; K = 16, Heun 5) against All-Floor on KTH and the procedural test split, open
+# conditioning (the curve and the reliability diagram are in each evaluation's tables.md;
+# flatlands report draws them). Needs the shared real maps.
 #
 #   benchmarks/reproduce/calibration.sh [--full] [--work DIR] [--shared DIR]
 #
 # Small (default): a 100-scene build, every 4th observation of each. --full: the card's
-# build, every 8th procedural test and every 2nd KTH observation (127 and 125).
+# build, every 8th procedural test and every 2nd KTH observation (127 and 125): about
+# 40 min here (each K = 16 evaluation 11 min, the multi-view part 7.5 min and its two
+# builds 3.4 min).
 #
 # Then why KTH's target is out of reach: what M_eval's non-floor cells are and how far
 # floor lies from F_obs (unseen_nonfloor.py), and the curves on multi-view KTH evidence
@@ -32,14 +34,17 @@ for set in proc kth; do
   flatlands evaluate --data "$data" --split $split --every "$every" --method fm_residual \
     --solver euler --steps 1 -K 4 --conditioning open --quiet \
     --out "$OUT/fm_residual-euler-1/$set" >/dev/null
+  echo "evaluating fm_residual at K = 16 on $set"
+  flatlands evaluate --data "$data" --split $split --every "$every" --method fm_residual \
+    -K 16 --conditioning open --quiet --out "$OUT/fm_residual-k16/$set" >/dev/null
 done
 for metric in free_precision free_recall; do
   echo "== $metric (cells marked free at P(floor) >= 0.8 with the samples agreeing)"
   python "$HERE/table.py" --metric $metric --column "KTH=$OUT/{method}/kth" \
     --column "procedural=$OUT/{method}/proc" \
-    --methods all_floor unet pconv_unet fm_residual fm_residual-euler-1
+    --methods all_floor unet pconv_unet fm_residual fm_residual-euler-1 fm_residual-k16
 done
-for method in all_floor unet pconv_unet fm_residual fm_residual-euler-1; do
+for method in all_floor unet pconv_unet fm_residual fm_residual-euler-1 fm_residual-k16; do
   for set in kth proc; do
     echo "== $method on $set: the free-space curve"
     sed -n '/^## Free-space curve/,/^## /p' "$OUT/$method/$set/tables.md" | sed '$d'
