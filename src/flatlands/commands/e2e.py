@@ -77,7 +77,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     study.add_argument("--trajectory", action="store_true",
                        help="drive a robot along a path through each scene, fuse its frames "
                        "and score the map as frames accumulate, with and without completion, "
-                       "and by path feasibility (flatlands.workflows.trajectory_study)")
+                       "by path feasibility and by the final map's free precision / recall on "
+                       "the cells never observed (flatlands.workflows.trajectory_study)")
     study.add_argument("--frames", type=POSITIVE_INT, default=20,
                        help="frames per trajectory (default: 20)")
     study.add_argument("--odometry-noise", type=NON_NEGATIVE_REAL, nargs=2, default=(0.0, 0.0),
