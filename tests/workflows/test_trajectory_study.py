@@ -141,6 +141,9 @@ def test_the_study_runs_end_to_end_and_repeats_under_its_seed(tmp_path, capsys):
     assert row["free_precision"] == pytest.approx(
         row["pbin"]["floor"][-1] / row["pbin"]["cells"][-1])
     assert 0 < row["free_recall"] <= 1
+    # above t = 0 its pooled curve is that one point: it reaches precision 0.98 only if
+    # its map does (this scene's unseen cells are not 98 % floor, so t = 0 does not either)
+    assert math.isnan(entry["means"]["recall_at_098"]) == (row["free_precision"] < 0.98)
     assert "all_floor: final IoU" in capsys.readouterr().out
     assert "| all_floor | 1 | 1 |" in (tmp_path / "a" / "trajectory_study.md").read_text()
     assert not math.isnan(entry["means"]["final_iou"])
