@@ -178,9 +178,10 @@ def test_models_command_lists_and_ships_with_scores(empty_zoo, tmp_path, capsys)
     assert "unet-cli: unet, open conditioning, 32 x 32" in printed and "[default]" in printed
     assert f"tiny IoU {iou:.3f}" in printed
     entry = zoo.model_by_id("unet-cli")
-    assert entry.scores["tiny"]["iou"] == pytest.approx(iou, abs=1e-4)
+    # six decimals, so the card's three-decimal cells round the evaluation once
+    assert entry.scores["tiny"]["iou"] == round(iou, 6)
     floor_iou = (floor & unobserved).sum() / unobserved.sum()
-    assert entry.scores["tiny"]["all_floor_iou"] == round(floor_iou, 4)
-    # from the IoUs as evaluated, not from their four-decimal roundings
-    assert entry.scores["tiny"]["error_removed"] == round(1 - (1 - iou) / (1 - floor_iou), 4)
+    assert entry.scores["tiny"]["all_floor_iou"] == round(floor_iou, 6)
+    # from the IoUs as evaluated, not from their roundings
+    assert entry.scores["tiny"]["error_removed"] == round(1 - (1 - iou) / (1 - floor_iou), 6)
     assert entry.rebuild == ("flatlands train x",) and entry.steps == 123

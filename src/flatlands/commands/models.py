@@ -25,6 +25,9 @@ SCORE_KEYS: tuple[str, ...] = ("iou", "umr", "f1", "mes")
 """Metrics recorded from an evaluate summary's first-sample block: what a robot gets from
 one completion (for a deterministic method its only one)."""
 
+SCORE_DECIMALS: int = 6
+"""Decimals a shipped score keeps (the entries shipped before 2026-12-22 kept four)."""
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -106,7 +109,8 @@ def _scores(items: list[str]) -> dict[str, dict[str, float]]:
     """``NAME=EVAL[@BASELINE]`` items -> scores; with a baseline (All-Floor's evaluation
     on the same observations) also ``all_floor_iou`` and ``error_removed`` =
     1 - (1 - IoU) / (1 - IoU_all_floor), from the IoUs as evaluated; each value is stored
-    to four decimals."""
+    to :data:`SCORE_DECIMALS` decimals, so the card's three-decimal cells round the value
+    once (a four-decimal 0.7765 shows as 0.776 where the evaluation's 0.77653 is 0.777)."""
     scores: dict[str, dict[str, float]] = {}
     for item in items:
         name, sep, folders = item.partition("=")
@@ -121,7 +125,8 @@ def _scores(items: list[str]) -> dict[str, dict[str, float]]:
                                          f"observations, the model {count}")
             values["all_floor_iou"] = base["iou"]
             values["error_removed"] = 1 - (1 - values["iou"]) / (1 - base["iou"])
-        scores[name] = {**{key: round(value, 4) for key, value in values.items()}, "n": count}
+        scores[name] = {**{key: round(value, SCORE_DECIMALS) for key, value in values.items()},
+                        "n": count}
     return scores
 
 
