@@ -103,7 +103,19 @@ def free_calibration(samples: np.ndarray, probability: np.ndarray | None, floor:
     marked = p >= threshold
     if samples.shape[1] > 1:
         marked &= samples.all(axis=1)
-    marked &= region
+    return free_scores(marked, floor, region)
+
+
+def free_scores(marked: np.ndarray, floor: np.ndarray, region: np.ndarray
+                ) -> dict[str, np.ndarray]:
+    """``free_precision`` and ``free_recall`` of the cells ``marked`` free on ``region``:
+    float64 ``(N,)`` each, NaN where no cell is marked (precision) or truly free (recall).
+
+    Args:
+        marked, floor, region: bool ``(N, H, W)``: the cells a map marks free, the truth F*,
+            the scored cells.
+    """
+    marked = marked & region
     truly = floor & region
     correct = (marked & truly).sum(axis=(1, 2)).astype(np.float64)
     marked_count = marked.sum(axis=(1, 2)).astype(np.float64)

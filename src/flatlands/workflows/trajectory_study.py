@@ -48,7 +48,7 @@ from flatlands.evaluation.calibration import (
     pooled,
     recall_at_precision,
 )
-from flatlands.evaluation.scoring import FREE_THRESHOLD
+from flatlands.evaluation.scoring import FREE_THRESHOLD, free_scores
 from flatlands.files import atomic_write_json, atomic_write_text
 from flatlands.grid import CELL_SIZE_M
 from flatlands.report.results import TRAJECTORY_STUDY_FILE
@@ -207,14 +207,11 @@ def free_space_scores(probability: np.ndarray, observed: np.ndarray, floor: np.n
         ``free_precision`` and ``free_recall`` (NaN where nothing is marked / truly free)
         and ``pbin`` (:func:`flatlands.evaluation.calibration.histogram`, lists).
     """
-    unseen = region & ~observed
-    p = np.nan_to_num(probability, nan=0.0)
-    marked = unseen & (p >= free_threshold)
-    truly = unseen & floor
-    correct = int((marked & truly).sum())
-    counts = histogram(p[None], floor[None], unseen[None])
-    return {"free_precision": correct / int(marked.sum()) if marked.any() else math.nan,
-            "free_recall": correct / int(truly.sum()) if truly.any() else math.nan,
+    unseen = (region & ~observed)[None]
+    p = np.nan_to_num(probability, nan=0.0)[None]
+    scores = free_scores(p >= free_threshold, floor[None], unseen)
+    counts = histogram(p, floor[None], unseen)
+    return {**{key: float(values[0]) for key, values in scores.items()},
             "pbin": {key: counts[key][0].tolist() for key in HISTOGRAM_KEYS}}
 
 
