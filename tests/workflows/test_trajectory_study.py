@@ -13,12 +13,12 @@ from tests.zoo.test_zoo import _entry, _unet_run
 
 from flatlands import zoo
 from flatlands.cli import main
+from flatlands.evaluation.trajectory_tables import recall_cell
 from flatlands.scenes.scene import BEVScene, SceneMetadata
 from flatlands.workflows.trajectory_study import (
     MIN_PATH_M,
     _noisy,
     free_space_scores,
-    recall_cell,
     robot_path,
     truth_on_map,
 )
@@ -151,7 +151,10 @@ def test_the_study_runs_end_to_end_and_repeats_under_its_seed(tmp_path, capsys):
     report = tmp_path / "report"
     assert main(["report", str(tmp_path / "a"), "--out", str(report)]) == 0
     text = (report / "report.md").read_text()
-    assert "## Fusion along trajectories" in text and "| all_floor | 1 |" in text
+    # the same means row as the study's own table (one formatter)
+    (study_row,) = [line for line in (tmp_path / "a" / "trajectory_study.md").read_text()
+                    .splitlines() if line.startswith("| all_floor | 1 | 1 |")]
+    assert "## Fusion along trajectories" in text and study_row in text.splitlines()
     assert (report / "figures" / "trajectories_00.png").is_file()
 
 
@@ -176,12 +179,19 @@ def test_the_report_reads_studies_written_before_the_free_space_scores():
     from flatlands.report.build import trajectory_table
 
     means = {"final_iou": 0.4, "final_iou_completed": 0.8, "frames_saved": 0.5,
-             "feasible_observed": 0.25, "feasible_completed": 0.5}
-    study = {"config": {"scenes": 1, "seed": 1, "frames": 4, "odometry_noise_m": 0.0,
+             "feasible_observed": 0.25, "feasible_completed": 0.5,
+             "length_ratio_completed": 1.25}
+    new = {**means, "free_precision": 0.9, "free_recall": 0.75}
+    study = {"config": {"scenes": 2, "seed": 1, "frames": 4, "odometry_noise_m": 0.0,
                         "odometry_noise_deg": 0.0},
-             "methods": [{"method": "old", "samples": 1, "means": means},
-                         {"method": "new", "samples": 4, "means": {
-                             **means, "free_precision": 0.9, "free_recall": 0.75}}]}
-    rows = trajectory_table(study).splitlines()[-2:]
-    assert rows == ["| old | 1 | 0.400 | 0.800 | 50% | 25% | 50% | – |",
-                    "| new | 4 | 0.400 | 0.800 | 50% | 25% | 50% | 0.900 / 0.750 |"]
+             "methods": [{"method": "old", "samples": 1, "scenes": [{}], "means": means},
+                         {"method": "new", "samples": 4, "scenes": [{}, {}], "means": {
+                             **new, "recall_at_098": 0.5, "threshold_at_098": 0.99}},
+                         {"method": "never", "samples": 4, "scenes": [{}, {}], "means": {
+                             **new, "recall_at_098": math.nan, "threshold_at_098": math.nan}}]}
+    rows = trajectory_table(study).splitlines()[-3:]
+    assert rows == [
+        "| old | 1 | 1 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | – | – |",
+        "| new | 4 | 2 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | 0.900 / 0.750 | "
+        "0.500 (t = 0.99) |",
+        "| never | 4 | 2 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | 0.900 / 0.750 | – |"]

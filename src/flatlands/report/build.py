@@ -23,6 +23,7 @@ from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.multi_solution import load_case, load_samples, load_study, render_study
 from flatlands.evaluation.sweep import render_sweep
 from flatlands.evaluation.tables import observation_counts, table_sections
+from flatlands.evaluation.trajectory_tables import means_table
 from flatlands.files import atomic_write_json, atomic_write_text, folder_writer, nan_to_none
 from flatlands.io.data import open_observations
 from flatlands.io.release import DEFAULT_OOD_SOURCES
@@ -288,25 +289,12 @@ def _write_page(root: Path, found: Discovered, config: ReportConfig) -> dict[str
 
 
 def trajectory_table(study: dict[str, Any]) -> str:
-    """The trajectory study's method means as Markdown (from ``trajectory_study.json``)."""
+    """The trajectory study's settings and method means as Markdown (from
+    ``trajectory_study.json``; the table is the study's own, :func:`means_table`)."""
     config = study["config"]
-    lines = [f"{config['scenes']} procedural scenes (seed {config['seed']}), {config['frames']} "
-             f"frames each, odometry noise {config['odometry_noise_m']} m / "
-             f"{config['odometry_noise_deg']} deg per step.", "",
-             "| method | K | final IoU, observed | final IoU, completed | frames saved | "
-             "feasible paths, observed | feasible paths, completed | free precision / recall, "
-             "never observed |",
-             "|---|---|---|---|---|---|---|---|"]
-    for entry in study["methods"]:
-        means = entry["means"]
-        # studies written before the free-space scores (issue 16) have none
-        free = (f"{means['free_precision']:.3f} / {means['free_recall']:.3f}"
-                if "free_precision" in means else "–")
-        lines.append(f"| {entry['method']} | {entry['samples']} | {means['final_iou']:.3f} | "
-                     f"{means['final_iou_completed']:.3f} | {means['frames_saved']:.0%} | "
-                     f"{means['feasible_observed']:.0%} | {means['feasible_completed']:.0%} | "
-                     f"{free} |")
-    return "\n".join(lines)
+    return (f"{config['scenes']} procedural scenes (seed {config['seed']}), {config['frames']} "
+            f"frames each, odometry noise {config['odometry_noise_m']} m / "
+            f"{config['odometry_noise_deg']} deg per step.\n\n{means_table(study)}")
 
 
 def to_html(markdown_text: str, root: Path, title: str) -> str:

@@ -49,6 +49,7 @@ from flatlands.evaluation.calibration import (
     recall_at_precision,
 )
 from flatlands.evaluation.scoring import FREE_THRESHOLD, free_scores
+from flatlands.evaluation.trajectory_tables import means_table
 from flatlands.files import atomic_write_json, atomic_write_text
 from flatlands.grid import CELL_SIZE_M
 from flatlands.report.results import TRAJECTORY_STUDY_FILE
@@ -327,12 +328,6 @@ def method_means(rows: list[dict[str, Any]]) -> dict[str, float]:
     }
 
 
-def recall_cell(recall: float, threshold: float) -> str:
-    """A table cell for a curve's recall at precision 0.98: ``0.123 (t = 0.99)``, or an en
-    dash where no point reaches it."""
-    return "–" if math.isnan(recall) else f"{recall:.3f} (t = {threshold:g})"
-
-
 def render_markdown(summary: dict[str, Any]) -> str:
     """The study's tables: the methods' means, then each method's scenes."""
     config = summary["config"]
@@ -348,20 +343,8 @@ def render_markdown(summary: dict[str, Any]) -> str:
         "that are truly floor / the truly floor ones marked, per scene; recall at precision "
         "0.98: the pooled free-space curve's (its t).",
         "",
-        "| method | K | scenes | final IoU, observed | final IoU, completed | frames saved | "
-        "feasible paths, observed | feasible paths, completed | path length / shortest | "
-        "free precision / recall | recall at precision 0.98 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        means_table(summary),
     ]
-    for entry in summary["methods"]:
-        means = entry["means"]
-        lines.append(
-            f"| {entry['method']} | {entry['samples']} | {len(entry['scenes'])} | "
-            f"{means['final_iou']:.3f} | {means['final_iou_completed']:.3f} | "
-            f"{means['frames_saved']:.0%} | {means['feasible_observed']:.0%} | "
-            f"{means['feasible_completed']:.0%} | {means['length_ratio_completed']:.3f} | "
-            f"{means['free_precision']:.3f} / {means['free_recall']:.3f} | "
-            f"{recall_cell(means['recall_at_098'], means['threshold_at_098'])} |")
     for entry in summary["methods"]:
         lines += ["", f"## {entry['method']}", "",
                   "| scene | path (m) | IoU observed | IoU completed | frames to the final "
