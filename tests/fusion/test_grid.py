@@ -141,10 +141,18 @@ def test_completions_fill_only_cells_never_observed():
     grid = FusedGrid()
     grid.insert(observed_floor, footprint, Pose2D())
     probability = np.full((256, 256), 0.25, dtype=np.float32)
-    written = grid.write_completion(probability, Pose2D())
+    agree = np.zeros((256, 256), dtype=bool)
+    agree[:, :128] = True
+    written = grid.write_completion(probability, Pose2D(), agree=agree)
     assert written == (~footprint).sum()
     result = grid.floor_probability()
     assert np.allclose(result[~footprint], 0.25)
+    # the samples' agreement lands on the same cells, NaN on the observed ones
+    assert np.array_equal(grid.completed_agree[~footprint], agree[~footprint].astype(float))
+    assert np.isnan(grid.completed_agree[footprint]).all()
+    # a one-sample completion sets no condition: NaN where it writes
+    grid.write_completion(probability, Pose2D())
+    assert np.isnan(grid.completed_agree).all()
     assert np.allclose(result[observed_floor], 0.8) and np.allclose(
         result[footprint & ~observed_floor], 0.2)
     # a window elsewhere: cells it never covers stay unknown (NaN)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import yaml
 from PIL import Image
+from tests.frontend.test_outputs import read_map_server
 from tests.zoo.test_zoo import _entry, _unet_run
 
 from flatlands import zoo
@@ -123,6 +124,28 @@ def test_two_views_fuse_where_the_world_puts_them(sequence, capsys):
     for name in ("variance.png", "trajectory.png"):
         assert (out / name).is_file()
     assert "fused 2 of 4 frames" in capsys.readouterr().out
+    # the probabilities in ROS's own encodings, read back by the independent reader: one
+    # view of floor is P = sigmoid(logit 0.8), of the box top sigmoid(-logit 0.8) or, seen
+    # twice, sigmoid(-2 logit 0.8); All-Floor's completed cells P = 1
+    scale, scale_meta = read_map_server(out / "map_scale.yaml")
+    assert scale_meta["mode"] == "scale" and scale_meta["origin"] == meta["origin"]
+    assert scale[world_pixel(meta, levels.shape[0], -2.6, 3.2)] == 20
+    assert scale[world_pixel(meta, levels.shape[0], 0.9, 2.7)] in (80, 94)
+    assert (scale[unknown] == -1).all() and (scale[levels == 254] <= 50).all()  # P >= 0.5
+    grid = np.load(out / "occupancy_grid.npz")
+    assert grid["data"].dtype == np.int8 and grid["data"].shape == levels.shape
+    assert list(grid["origin"]) == [*meta["origin"][:2], 0.0, 0.0, 0.0, 0.0, 1.0]
+    assert grid["resolution"] == meta["resolution"] and grid["height"] == levels.shape[0]
+    # nav_msgs rows run bottom-up; the 8-bit scale image rounds P to 1/255
+    assert np.abs(grid["data"][::-1].astype(int) - scale).max() <= 1
+    assert np.array_equal(grid["data"][::-1] == -1, unknown)
+    # an observed cell has 0.01 <= P <= 0.99 (occupancy 1..99), a completed one P = 1 (or
+    # 0 where the window's nearest cell was observed non-floor): the variance image shows
+    # the completed cells only, also those the second frame then observed
+    occupancy = grid["data"][::-1]
+    variance_alpha = np.asarray(Image.open(out / "variance.png"))[..., 3]
+    assert (variance_alpha[occupancy == 0] > 0).all()
+    assert (variance_alpha[(occupancy > 0) & (occupancy < 100)] == 0).all()
 
 
 def test_a_learned_method_fuses_with_its_fusion_variant_unless_told(sequence, empty_zoo):
@@ -207,3 +230,27 @@ def test_the_fused_map_rule_keeps_unsure_completions_unknown():
     assert trinary_map(probability, observed).tolist() == [[254, 0, 254, 205, 0, 205]]
     assert trinary_map(probability, observed, 0.5, 0.4).tolist() == [[254, 0, 254, 254, 0,
                                                                       205]]
+
+
+def test_the_fused_map_is_free_only_where_every_sample_says_floor(sequence):
+    from flatlands.workflows.fuse import trinary_map
+
+    probability = np.array([[0.9, 0.9, 0.9, 0.1]])
+    agree = np.array([[1.0, 0.0, np.nan, 0.0]])  # NaN: a one-sample completion
+    assert trinary_map(probability, np.zeros((1, 4), bool), agree=agree).tolist() == [
+        [254, 205, 254, 0]]
+    # through fuse: K = 8 random completions, free from P = 0.5 on, yet a completed cell is
+    # free only where all 8 say floor (P = 1, occupancy 0)
+    out = sequence / "random"
+    assert main(["fuse", str(sequence / "rgb"), "--depth", str(sequence / "depth"),
+                 "--trajectory", str(sequence / "trajectory.log"), "--depth-scale", "1000",
+                 "--intrinsics", str(FOCAL), str(FOCAL), str(WIDTH / 2), str(HEIGHT / 2),
+                 "--method", "uniform_random", "-K", "8", "--free-threshold", "0.5",
+                 "--every", "1", "--out", str(out), "--quiet"]) == 0
+    levels = np.asarray(Image.open(out / "map.pgm"))
+    occupancy = np.load(out / "occupancy_grid.npz")["data"][::-1]
+    completed = (occupancy >= 0) & (np.asarray(Image.open(out / "variance.png"))[..., 3] > 0)
+    assert (occupancy[completed & (levels == 254)] == 0).all()
+    disagree = completed & (occupancy > 0) & (occupancy <= 50)  # 0.5 <= P < 1
+    assert disagree.sum() > 1000 and (levels[disagree] == 205).all()
+    assert (levels[completed & (occupancy == 0)] == 254).all()

@@ -24,8 +24,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Fuse the evidence of a sequence of RGB-D frames into one floor map at "
         "25.6 cells/m (log-odds, levelled to the first frame's floor), complete the window "
         "at the camera every N frames and after the last (U = the cells never observed), "
-        "and write OUT/: map.pgm + map.yaml (ROS map_server, trinary), "
-        "floor_probability.png, variance.png, trajectory.png, frames.jsonl, summary.json. "
+        "and write OUT/: map.pgm + map.yaml (ROS map_server, trinary), map_scale.png + "
+        "map_scale.yaml (mode scale: the floor probability), occupancy_grid.npz "
+        "(nav_msgs/OccupancyGrid values), floor_probability.png, variance.png, "
+        "trajectory.png, frames.jsonl, summary.json. "
         "Frames without a pose, a depth or an accepted floor are skipped and counted.",
     )
     parser.add_argument("frames", metavar="FRAMES", help="folder of RGB images (sorted by "
@@ -77,7 +79,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         f"{DEFAULT_EVERY})")
     parser.add_argument("--free-threshold", type=NON_NEGATIVE_REAL, default=0.8, metavar="P",
                         help="map.pgm: a completed cell is free from this floor probability "
-                        "on (default: 0.8)")
+                        "on, and with K > 1 only where every sample says floor (default: 0.8)")
     parser.add_argument("--occupied-threshold", type=NON_NEGATIVE_REAL, default=0.2,
                         metavar="P", help="map.pgm: a completed cell is occupied up to this "
                         "floor probability, unknown between (default: 0.2)")

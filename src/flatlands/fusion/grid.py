@@ -100,6 +100,8 @@ class FusedGrid:
             observed, NaN where none.
         completed_variance: float32 ``(H, W)`` that completion's variance over its samples,
             NaN where none.
+        completed_agree: float32 ``(H, W)`` 1 where every sample of that completion said
+            floor, 0 where one did not, NaN where none or where it had one sample.
         origin: ``(R0, C0)``, the cell whose centre is the floor frame's origin.
     """
 
@@ -108,6 +110,7 @@ class FusedGrid:
         self.observations = np.zeros((GRID_SIZE, GRID_SIZE), dtype=np.uint16)
         self.completed = np.full((GRID_SIZE, GRID_SIZE), np.nan, dtype=np.float32)
         self.completed_variance = self.completed.copy()
+        self.completed_agree = self.completed.copy()
         self.origin = (float(CAMERA_CELL[0]), float(CAMERA_CELL[1]))
 
     @property
@@ -147,6 +150,7 @@ class FusedGrid:
         self.observations = np.pad(self.observations, pad)
         self.completed = np.pad(self.completed, pad, constant_values=np.nan)
         self.completed_variance = np.pad(self.completed_variance, pad, constant_values=np.nan)
+        self.completed_agree = np.pad(self.completed_agree, pad, constant_values=np.nan)
         self.origin = (self.origin[0] + top, self.origin[1] + left)
 
     def _to_fused(self, ego: np.ndarray, pose: Pose2D, fill: float
@@ -208,25 +212,28 @@ class FusedGrid:
         return observed & (log_odds > 0), ~observed
 
     def write_completion(self, probability: np.ndarray, pose: Pose2D,
-                         variance: np.ndarray | None = None) -> int:
+                         variance: np.ndarray | None = None,
+                         agree: np.ndarray | None = None) -> int:
         """Write an egocentric floor probability (float ``(256, 256)`` in [0, 1]) completed
-        at ``pose``, and optionally its variance over the samples, onto the fused cells
-        never observed; returns how many were written."""
-        layers = {"completed": probability}
-        if variance is not None:
-            layers["completed_variance"] = variance
-        written = 0
+        at ``pose``, and optionally its variance over the samples and whether they all said
+        floor (bool ``(256, 256)``; None for one sample), onto the fused cells never
+        observed; returns how many were written."""
+        one_sample = np.full((GRID_SIZE, GRID_SIZE), np.nan, dtype=np.float32)
+        layers = {"completed": probability,
+                  "completed_variance": one_sample if variance is None else variance,
+                  "completed_agree": one_sample if agree is None else agree}
+        target = None
         for name, ego in layers.items():
             ego = np.asarray(ego, dtype=np.float32)
             if ego.shape != (GRID_SIZE, GRID_SIZE):
-                raise ValueError(f"probability and variance must be {GRID_SIZE} x "
+                raise ValueError(f"probability, variance and agreement must be {GRID_SIZE} x "
                                  f"{GRID_SIZE}, got {ego.shape}")
             region, values = self._to_fused(ego, pose, np.nan)  # may grow the grid
-            target = ~np.isnan(values) & (self.observations[region] == 0)
+            if target is None:  # the cells the probability reaches take every layer
+                target = ~np.isnan(values) & (self.observations[region] == 0)
             layer = getattr(self, name)
             layer[region] = np.where(target, values, layer[region])
-            written = max(written, int(target.sum()))
-        return written
+        return int(target.sum())
 
     def floor_probability(self) -> np.ndarray:
         """float32 ``(H, W)``: P(floor) of observed cells (the sigmoid of the log-odds),

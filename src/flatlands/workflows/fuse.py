@@ -19,12 +19,13 @@ completions) and variance are written back on the cells never observed. A frame 
 pose, no depth or a rejected floor is skipped with the reason counted; bad options stop the
 run (exit 2).
 
-Outputs in ``OUT``: ``map.pgm`` + ``map.yaml`` (ROS ``map_server``, trinary: observed and
-completed floor free, observed and completed non-floor occupied, never observed or
-completed unknown), ``floor_probability.png`` and ``variance.png`` (RGBA, transparent where
-unknown), ``trajectory.png`` (the map with the path), ``frames.jsonl`` (one record per
-frame) and ``summary.json``; with ``map_bag``, ``map.bag``: a ROS 1 bag with one
-``nav_msgs/OccupancyGrid`` per completion.
+Outputs in ``OUT``, as ``flatlands complete`` writes its maps: ``map.pgm`` + ``map.yaml``
+(ROS ``map_server``, trinary: :func:`trinary_map`), ``map_scale.png`` + ``map_scale.yaml``
+(``mode: scale``, grey ``round(255 P)``, alpha 0 where unknown) and ``occupancy_grid.npz``
+(nav_msgs/OccupancyGrid values and info), ``floor_probability.png`` and ``variance.png``
+(RGBA, transparent where unknown), ``trajectory.png`` (the map with the path),
+``frames.jsonl`` (one record per frame) and ``summary.json``; with ``map_bag``,
+``map.bag``: a ROS 1 bag with one ``nav_msgs/OccupancyGrid`` per completion.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from flatlands.errors import FlatLandsDataError
-from flatlands.files import atomic_write_json, atomic_write_text
+from flatlands.files import atomic_write, atomic_write_json, atomic_write_text
 from flatlands.grid import CELL_SIZE_M
 
 FREE_LEVEL, OCCUPIED_LEVEL, UNKNOWN_LEVEL = 254, 0, 205
@@ -307,16 +308,17 @@ class Fusion:
     def complete(self, seed: int) -> dict[str, Any]:
         """Complete the window at the latest pose and write it back: P(floor) is the mean of
         the K completions (a deterministic learned method's own probability), the variance
-        ``P (1 - P)``."""
+        ``P (1 - P)``, and for K > 1 whether every completion says floor."""
         pose = self.path[-1]
         observed_floor, unobserved = self.grid.window(pose)
         start = time.perf_counter()
-        _, probability = self.context.method.complete_with_probability(
+        completions, probability = self.context.method.complete_with_probability(
             observed_floor[None], unobserved[None], self.context.task.samples, seed=[seed])
         seconds = time.perf_counter() - start
         probability = probability[0].astype(np.float64)
+        agree = completions[0].all(axis=0) if completions.shape[1] > 1 else None
         written = self.grid.write_completion(probability, pose,
-                                             probability * (1 - probability))
+                                             probability * (1 - probability), agree)
         self.completions += 1
         return {"completed_cells": written, "completion_s": seconds}
 
@@ -338,32 +340,68 @@ def map_origin_m(origin: tuple[float, float], height: int) -> tuple[float, float
 
 
 def trinary_map(probability: np.ndarray, observed: np.ndarray | None = None,
-                free_threshold: float = 0.8, occupied_threshold: float = 0.2) -> np.ndarray:
+                free_threshold: float = 0.8, occupied_threshold: float = 0.2,
+                agree: np.ndarray | None = None) -> np.ndarray:
     """uint8 ``map_server`` levels of a fused floor probability (NaN = unknown), by the rule
     of ``flatlands complete``: an observed cell is free where its P >= 0.5 (its log-odds
     favour floor) and occupied below; a completed cell is free where P >= ``free_threshold``
-    (for K <= 4 samples at 0.8: where every sample says floor), occupied where P <=
-    ``occupied_threshold``, unknown between; cells neither observed nor completed are
-    unknown. ``observed`` None treats every known cell as observed."""
+    and, where ``agree`` (float, :attr:`FusedGrid.completed_agree`) is 0, not: one of its K
+    samples said non-floor; occupied where P <= ``occupied_threshold``, unknown between;
+    cells neither observed nor completed are unknown. ``observed`` None treats every known
+    cell as observed."""
     levels = np.full(probability.shape, UNKNOWN_LEVEL, dtype=np.uint8)
     known = ~np.isnan(probability)
     seen = known if observed is None else known & observed
     completed = known & ~seen
+    free = probability >= free_threshold
+    if agree is not None:
+        free &= np.asarray(agree) != 0  # NaN (one sample) sets no condition
     levels[seen & (probability >= 0.5)] = FREE_LEVEL
     levels[seen & (probability < 0.5)] = OCCUPIED_LEVEL
-    levels[completed & (probability >= free_threshold)] = FREE_LEVEL
+    levels[completed & free] = FREE_LEVEL
     levels[completed & (probability <= occupied_threshold)] = OCCUPIED_LEVEL
     return levels
 
 
-def map_yaml(image_name: str, origin: tuple[float, float], height: int) -> str:
+def map_yaml(image_name: str, origin: tuple[float, float], height: int,
+             mode: str = "trinary") -> str:
     """``map_server`` YAML of the fused map: image column along the map's x (the first
     frame's right), row 0 at its largest y (the first frame's forward); the origin is the
-    image's lower-left corner in the floor frame of the first frame."""
+    image's lower-left corner in the floor frame of the first frame. ``mode`` ``trinary``
+    (``map_saver``'s thresholds) or ``scale`` (thresholds 0 and 1, so that Nav2 passes
+    ``round(100 (1 - P))`` through)."""
     origin_x, origin_y = map_origin_m(origin, height)
+    occupied, free = (0.65, 0.196) if mode == "trinary" else (1.0, 0.0)
     return (f"image: {image_name}\nresolution: {CELL_SIZE_M!r}\n"
             f"origin: [{origin_x!r}, {origin_y!r}, 0.0]\nnegate: 0\n"
-            "occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n")
+            f"occupied_thresh: {occupied!r}\nfree_thresh: {free!r}\nmode: {mode}\n")
+
+
+def scale_png(probability: np.ndarray) -> Any:
+    """The ``mode: scale`` image of a fused floor probability (NaN = unknown): grey
+    ``round(255 P)``, alpha 0 where unknown (a greyscale + alpha PNG)."""
+    from PIL import Image
+
+    known = ~np.isnan(probability)
+    grey = np.round(255 * np.clip(np.nan_to_num(probability), 0.0, 1.0)).astype(np.uint8)
+    alpha = np.where(known, 255, 0).astype(np.uint8)
+    return Image.fromarray(np.stack([grey, alpha], axis=-1), mode="LA")
+
+
+def occupancy_grid(probability: np.ndarray, origin: tuple[float, float]
+                   ) -> dict[str, np.ndarray]:
+    """nav_msgs/OccupancyGrid of a fused floor probability (image rows top-down, NaN =
+    unknown) and the grid's origin cell: ``data`` int8 ``(H, W)`` rows from the map's
+    bottom, -1 unknown, else ``round(100 (1 - P))``; ``resolution``, ``width``,
+    ``height`` and ``origin`` (``x, y, z, qx, qy, qz, qw``, the lower-left corner)."""
+    from flatlands.fusion.bag import occupancy_values
+
+    height, width = probability.shape
+    origin_x, origin_y = map_origin_m(origin, height)
+    return {"data": np.ascontiguousarray(occupancy_values(probability)[::-1]),
+            "resolution": np.float64(CELL_SIZE_M), "width": np.int64(width),
+            "height": np.int64(height),
+            "origin": np.array([origin_x, origin_y, 0.0, 0.0, 0.0, 0.0, 1.0])}
 
 
 def _rgba(values: np.ndarray, full_scale: float) -> Any:
@@ -397,19 +435,29 @@ def _trajectory_png(levels: np.ndarray, fusion: Fusion) -> Any:
 
 def write_fused(out: Path, fusion: Fusion, free_threshold: float = 0.8,
                 occupied_threshold: float = 0.2) -> dict[str, Any]:
-    """Write the map files of ``fusion`` into ``out``; returns their cell counts."""
+    """Write the map files of ``fusion`` into ``out`` (each atomically); returns their cell
+    counts."""
     from PIL import Image
 
     probability = fusion.grid.floor_probability()
     levels = trinary_map(probability, fusion.grid.observed(), free_threshold,
-                         occupied_threshold)
-    Image.fromarray(levels).save(out / "map.pgm", format="PPM")
-    atomic_write_text(out / "map.yaml", map_yaml("map.pgm", fusion.grid.origin,
-                                                 levels.shape[0]))
-    _rgba(probability, 1.0).save(out / "floor_probability.png")
-    _rgba(fusion.grid.completed_variance, 0.25).save(out / "variance.png")
-    _trajectory_png(levels, fusion).save(out / "trajectory.png")
-    observed = fusion.grid.observed()
+                         occupied_threshold, fusion.grid.completed_agree)
+    height = levels.shape[0]
+    observed = fusion.grid.observed()  # a cell completed, then observed, shows no variance
+    images = {"map.pgm": (Image.fromarray(levels), "PPM"),
+              "map_scale.png": (scale_png(probability), "PNG"),
+              "floor_probability.png": (_rgba(probability, 1.0), "PNG"),
+              "variance.png": (_rgba(np.where(observed, np.nan,
+                                              fusion.grid.completed_variance), 0.25), "PNG"),
+              "trajectory.png": (_trajectory_png(levels, fusion), "PNG")}
+    for name, (image, image_format) in images.items():
+        atomic_write(out / name, lambda file, image=image, image_format=image_format:
+                     image.save(file, format=image_format))
+    atomic_write_text(out / "map.yaml", map_yaml("map.pgm", fusion.grid.origin, height))
+    atomic_write_text(out / "map_scale.yaml", map_yaml("map_scale.png", fusion.grid.origin,
+                                                       height, mode="scale"))
+    grid = occupancy_grid(probability, fusion.grid.origin)
+    atomic_write(out / "occupancy_grid.npz", lambda file: np.savez(file, **grid))
     return {"map_cells": [int(levels.shape[0]), int(levels.shape[1])],
             "observed_cells": int(observed.sum()),
             "observed_floor_cells": int(fusion.grid.observed_floor().sum()),
@@ -510,8 +558,11 @@ def fuse(task: FuseTask) -> int:
                "map_rule": "observed cells: P(floor) = sigmoid of the fused log-odds, free "
                "where P >= 0.5, occupied below; cells never observed: the latest "
                "completion's P (the K samples' mean or a deterministic model's own), free "
-               f"where P >= {task.free_threshold:g}, occupied where P <= "
-               f"{task.occupied_threshold:g}, unknown between; unknown where neither",
+               f"where P >= {task.free_threshold:g} and, for K > 1, every sample says "
+               f"floor, occupied where P <= {task.occupied_threshold:g}, unknown otherwise; "
+               "unknown where neither. map_scale.png (mode scale): grey 255 P, alpha 0 "
+               "where unknown. occupancy_grid.npz: nav_msgs/OccupancyGrid values, "
+               "round(100 (1 - P)), -1 unknown.",
                **counts}
     atomic_write_json(out / "summary.json", summary)
     print(f"fused {accepted} of {len(frames)} frames ({len(frames) / seconds:.1f} frames/s, "

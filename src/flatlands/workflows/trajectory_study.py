@@ -23,10 +23,11 @@ through (its trail, :data:`ROBOT_RADIUS_M` wide) as free, since the camera never
 floor under and just ahead of itself.
 
 The planner's view of the final map (issue 16) on the cells the robot never observed within
-the region: of those its map marks free (completed P(floor) >= the free threshold, 0.8:
-``flatlands fuse``'s rule) the share truly floor (free precision) and of those truly floor
-the share marked (free recall), per scene; and pooled over the scenes the free-space curve
-of P (:mod:`flatlands.evaluation.calibration`) and its highest recall at precision 0.98.
+the region: of those its map marks free (completed P(floor) >= the free threshold, 0.8,
+with the K samples agreeing: ``flatlands fuse``'s rule) the share truly floor (free
+precision) and of those truly floor the share marked (free recall), per scene; and pooled
+over the scenes the free-space curve of P (:mod:`flatlands.evaluation.calibration`) and its
+highest recall at precision 0.98.
 """
 
 from __future__ import annotations
@@ -192,8 +193,8 @@ def corridor(grid: Any, poses: list[Any], radius_m: float) -> np.ndarray:
 
 
 def free_space_scores(probability: np.ndarray, observed: np.ndarray, floor: np.ndarray,
-                      region: np.ndarray, free_threshold: float = FREE_THRESHOLD
-                      ) -> dict[str, Any]:
+                      region: np.ndarray, free_threshold: float = FREE_THRESHOLD,
+                      agree: np.ndarray | None = None) -> dict[str, Any]:
     """The final map's free precision and recall on ``region & ~observed`` and the
     probability histogram of those cells (for the pooled curve).
 
@@ -203,6 +204,9 @@ def free_space_scores(probability: np.ndarray, observed: np.ndarray, floor: np.n
         observed, floor, region: bool ``(H, W)``: cells ever observed, the truth F*, the
             scored region.
         free_threshold: a completed cell is free where P >= this.
+        agree: float ``(H, W)``, :attr:`~flatlands.fusion.grid.FusedGrid.completed_agree`:
+            where 0 (one of the K samples said non-floor) a cell is not free, as in
+            ``fuse``'s map; None or NaN sets no condition.
 
     Returns:
         ``free_precision`` and ``free_recall`` (NaN where nothing is marked / truly free)
@@ -210,7 +214,10 @@ def free_space_scores(probability: np.ndarray, observed: np.ndarray, floor: np.n
     """
     unseen = (region & ~observed)[None]
     p = np.nan_to_num(probability, nan=0.0)[None]
-    scores = free_scores(p >= free_threshold, floor[None], unseen)
+    marked = p >= free_threshold
+    if agree is not None:
+        marked &= np.asarray(agree)[None] != 0
+    scores = free_scores(marked, floor[None], unseen)
     counts = histogram(p, floor[None], unseen)
     return {**{key: float(values[0]) for key, values in scores.items()},
             "pbin": {key: counts[key][0].tolist() for key in HISTOGRAM_KEYS}}
@@ -301,7 +308,8 @@ def study_scene(index: int, config: TrajectoryStudyConfig, method: Any, samples:
             **curves, "frames_to_final_iou": reached,
             "frames_saved": 1.0 - reached / len(snapshots),
             "paths_observed": asdict(observed_plan), "paths_completed": asdict(completed_plan),
-            **free_space_scores(grid.completed, grid.observed(), floor, region)}
+            **free_space_scores(grid.completed, grid.observed(), floor, region,
+                                agree=grid.completed_agree)}
 
 
 def _mean(values: list[float]) -> float:
