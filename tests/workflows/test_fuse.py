@@ -174,6 +174,18 @@ def test_a_malformed_trajectory_stops_with_its_line(sequence, capsys):
     assert not (sequence / "out").exists()
 
 
+@pytest.mark.parametrize("name, rule", [("missing", "FRAMES not found"),
+                                        ("trajectory.log", "FRAMES must be a folder of images")])
+def test_frames_that_are_not_a_folder_or_a_bag_stop_with_the_rule(sequence, capsys, name,
+                                                                   rule):
+    assert main(["fuse", str(sequence / name), "--depth", str(sequence / "depth"),
+                 "--trajectory", str(sequence / "trajectory.log"), "--intrinsics", "80", "80",
+                 "80", "60", "--method", "all_floor", "--out", str(sequence / "out"),
+                 "--quiet"]) == 2
+    assert f"{sequence / name}: {rule}" in capsys.readouterr().err
+    assert not (sequence / "out").exists()
+
+
 def test_a_bag_fuses_like_its_files_and_its_map_bag_matches_the_map(sequence, tmp_path,
                                                                   write_ros2_bag):
     from rosbags.highlevel import AnyReader

@@ -166,6 +166,8 @@ def list_frames(task: FuseTask) -> list[Frame]:
     folder = Path(task.frames)
     if is_bag(folder):
         return bag_frames(task)
+    if not folder.exists():
+        raise FlatLandsDataError(folder, "FRAMES not found (a folder of images or a ROS bag)")
     if not folder.is_dir():
         raise FlatLandsDataError(folder, "FRAMES must be a folder of images or a ROS bag")
     if task.trajectory is None:
