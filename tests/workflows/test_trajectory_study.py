@@ -113,6 +113,12 @@ def test_free_space_scores_count_the_never_observed_cells_a_planner_would_use():
     # P = 0 (the two NaN cells), 0.5, 0.79, 0.8, 0.9 and 1 in bins 0, 5, 7, 8, 9 and 12
     assert [i for i, n in enumerate(cells) if n] == [0, 5, 7, 8, 9, 12]
     assert floors[0] == 2 and floors[12] == 0 and floors[8] == 1
+    # K > 1: a sample said non-floor at (0, 3) (agreement 0), so only the two floor cells
+    # stay free; NaN agreement (one sample) sets no condition
+    agree = np.full((3, 4), nan)
+    agree[0, 3] = 0.0
+    agreed = free_space_scores(probability, observed, floor, region, agree=agree)
+    assert agreed["free_precision"] == 1.0 and agreed["free_recall"] == pytest.approx(2 / 5)
     nothing = free_space_scores(np.full((3, 4), 0.5), observed, floor, region)
     assert math.isnan(nothing["free_precision"]) and nothing["free_recall"] == 0
     assert recall_cell(nan, nan) == "–" and recall_cell(0.25, 0.99) == "0.250 (t = 0.99)"

@@ -347,10 +347,10 @@ def trinary_map(probability: np.ndarray, observed: np.ndarray | None = None,
     """uint8 ``map_server`` levels of a fused floor probability (NaN = unknown), by the rule
     of ``flatlands complete``: an observed cell is free where its P >= 0.5 (its log-odds
     favour floor) and occupied below; a completed cell is free where P >= ``free_threshold``
-    and, where ``agree`` (float, :attr:`FusedGrid.completed_agree`) is 0, not: one of its K
-    samples said non-floor; occupied where P <= ``occupied_threshold``, unknown between;
-    cells neither observed nor completed are unknown. ``observed`` None treats every known
-    cell as observed."""
+    unless ``agree`` (float, :attr:`~flatlands.fusion.grid.FusedGrid.completed_agree`) is 0
+    there (one of its K samples said non-floor; NaN sets no condition), occupied where P <=
+    ``occupied_threshold``, unknown otherwise; cells neither observed nor completed are
+    unknown. ``observed`` None treats every known cell as observed."""
     levels = np.full(probability.shape, UNKNOWN_LEVEL, dtype=np.uint8)
     known = ~np.isnan(probability)
     seen = known if observed is None else known & observed
