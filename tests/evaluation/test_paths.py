@@ -44,6 +44,40 @@ def test_all_floor_finds_every_path_but_only_some_hold_in_the_truth():
     assert blind["path_found"] == 0.0 and blind["path_feasible"] == 0.0
 
 
+def test_the_free_cells_plan_only_where_the_map_is_sure():
+    obs = room_behind_a_wall()
+    # two samples: one all floor, one the truth; they agree (the map's free cells) on the
+    # truth's floor only, so the first sample's plans cross the wall and the free cells'
+    # plans do not
+    samples = np.stack([np.ones((256, 256), dtype=bool), obs.floor])[None]
+    (record,) = path_records([obs], samples, goals=200)
+    assert record["path_found"] == 1.0 and 0.3 < record["path_feasible"] < 1.0
+    assert record["path_found_free"] == record["path_feasible_free"] == 1.0
+    assert record["path_length_ratio_free"] == 1.0
+    # a deterministic method's own probability: 0.9 but 0.5 on the wall, so P >= 0.8 marks
+    # the truth's floor free although its one sample says floor everywhere
+    probability = np.where(obs.floor, 0.9, 0.5)[None].astype(np.float32)
+    (own,) = path_records([obs], samples[:, :1], goals=200, probability=probability)
+    assert own["path_feasible"] == record["path_feasible"]
+    assert own["path_found_free"] == own["path_feasible_free"] == 1.0
+    # nothing sure: only the footprint is free
+    (unsure,) = path_records([obs], samples[:, :1], goals=200,
+                             probability=np.full((1, 256, 256), 0.7, dtype=np.float32))
+    assert unsure["path_found_free"] == 0.0 and unsure["path_feasible_free"] == 0.0
+
+
+def test_the_table_reads_evaluations_without_the_free_cell_plans():
+    from flatlands.evaluation.tables import _path_cells
+
+    old = {"paths": {"path_goals": [50.0, 0.0], "path_found": [1.0, 0.0],
+                     "path_feasible": [0.5, 0.1], "path_length_ratio": [1.1, 0.0]}}
+    cells = _path_cells(old)
+    assert cells[4:] == ["–", "–", "–", "–"]
+    new = {"paths": {**old["paths"], "path_found_free": [0.8, 0.0],
+                     "path_feasible_free": [0.6, 0.0], "path_length_ratio_free": [1.2, 0.0]}}
+    assert _path_cells(new)[-1] == "0.750"
+
+
 def test_evaluate_paths_writes_the_columns_and_the_table(tmp_path):
     data = tmp_path / "release"
     write_release([room_behind_a_wall(f"o{i}") for i in range(2)], data)
@@ -54,10 +88,13 @@ def test_evaluate_paths_writes_the_columns_and_the_table(tmp_path):
         rows = list(csv.DictReader(stream))
     assert all(float(row["path_found"]) == 1.0 for row in rows)
     assert all(0 < float(row["path_feasible"]) < 1 for row in rows)
+    # All-Floor is sure of every cell: its free cells are its sample
+    assert all(row["path_feasible_free"] == row["path_feasible"] for row in rows)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["paths"]["path_goals"][0] == 50
     assert json.loads((out / "run.json").read_text())["paths"] == 50
-    assert "## Path feasibility" in (out / "tables.md").read_text()
+    tables = (out / "tables.md").read_text()
+    assert "## Path feasibility" in tables and "feasible / found" in tables
     plain = tmp_path / "plain"
     assert main(["evaluate", "--data", str(data), "--method", "all_floor", "--out",
                  str(plain), "--quiet"]) == 0

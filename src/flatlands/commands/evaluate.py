@@ -42,10 +42,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="keep the samples of the first N observations in OUT/gallery for "
                         f"`flatlands report` figures (default: {GALLERY_SIZE}; 0: none)")
     parser.add_argument("--paths", type=COUNT, default=0, metavar="N",
-                        help="also score path feasibility: plan on the first sample from the "
-                        "camera to N goals on true floor in U & V and check the paths "
+                        help="also score path feasibility: plan from the camera to N goals "
+                        "on true floor in U & V, on the first sample and on the cells marked "
+                        "free (P(floor) >= 0.8, the samples agreeing), and check the paths "
                         "against the truth (columns path_found, path_feasible, "
-                        "path_length_ratio; default: 0, not scored)")
+                        "path_length_ratio and the same with _free; default: 0, not scored)")
     data = parser.add_argument_group("data")
     add_data_arguments(data)
     for action in data._group_actions:

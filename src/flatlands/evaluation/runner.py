@@ -101,7 +101,7 @@ def _check_run(out: Path, settings: dict[str, Any], overwrite: bool) -> None:
 
 
 def _csv_text(records: Sequence[dict[str, Any]], samples: int) -> str:
-    paths = list(PATH_COLUMNS) if PATH_COLUMNS[0] in records[0] else []
+    paths = [c for c in PATH_COLUMNS if c in records[0]]  # *_free: not in older evaluations
     calibration = [c for c in CALIBRATION_COLUMNS if c in records[0]]
     histogram = histogram_columns() if "pbin" in records[0] else []
     columns = [*ATTRIBUTE_COLUMNS, *METRIC_COLUMNS, *calibration, *paths,

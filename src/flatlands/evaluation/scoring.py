@@ -39,8 +39,10 @@ FREE_THRESHOLD: float = 0.8
 """The free threshold of the calibration columns (``flatlands complete``'s default)."""
 
 PATH_COLUMNS: tuple[str, ...] = ("path_goals", "path_found", "path_feasible",
-                                 "path_length_ratio")
-"""Path feasibility of the first sample (:func:`path_records`), when asked for."""
+                                 "path_length_ratio", "path_found_free", "path_feasible_free",
+                                 "path_length_ratio_free")
+"""Path feasibility (:func:`path_records`), when asked for: planned on the first sample, and
+(``*_free``) on the cells the map marks free (:func:`free_marked`, the trinary map's rule)."""
 
 ROBOT_RADIUS_CELLS: int = 6
 """The robot's footprint around the camera cell, free in every planned map (0.23 m: the
@@ -48,26 +50,33 @@ robot stands there, though the camera never sees it)."""
 
 
 def path_records(observations: Sequence[Observation], samples: np.ndarray, goals: int,
-                 seed: int = 0) -> list[dict[str, float]]:
-    """Path feasibility of each observation's first completion: from the camera cell to up
-    to ``goals`` goals drawn on true floor in U & V (seeded by ``(seed, obs_id)``), planned
-    on the completion with the robot's footprint free, checked against F*
-    (:func:`flatlands.planning.path_feasibility`)."""
+                 seed: int = 0, probability: np.ndarray | None = None
+                 ) -> list[dict[str, float]]:
+    """Path feasibility (:data:`PATH_COLUMNS`) from the camera cell to up to ``goals`` goals
+    drawn on true floor in U & V (seeded by ``(seed, obs_id)``), checked against F*
+    (:func:`flatlands.planning.path_feasibility`); planned with the robot's footprint free
+    on each observation's first completion, and (``*_free``) on the cells its map marks free
+    (:func:`free_marked` of ``samples`` and ``probability``: what a planner given the
+    trinary map may drive through)."""
     from flatlands.grid import CAMERA_CELL
     from flatlands.methods.base import observation_seed
     from flatlands.planning import path_feasibility, sample_goals
 
     rows, cols = np.indices(samples.shape[-2:])
     footprint = np.hypot(rows - CAMERA_CELL[0], cols - CAMERA_CELL[1]) <= ROBOT_RADIUS_CELLS
+    free = free_marked(samples, probability)
     records = []
     for index, obs in enumerate(observations):
         rng = np.random.default_rng(observation_seed(seed, obs.obs_id))
         targets = sample_goals(obs.floor & obs.unobserved & obs.valid, goals, rng)
-        result = path_feasibility(samples[index, 0] | footprint, obs.floor | footprint,
-                                  CAMERA_CELL, targets)
-        records.append({"path_goals": result.goals, "path_found": result.found,
-                        "path_feasible": result.feasible,
-                        "path_length_ratio": result.length_ratio})
+        record: dict[str, float] = {}
+        for suffix, planned in (("", samples[index, 0]), ("_free", free[index])):
+            result = path_feasibility(planned | footprint, obs.floor | footprint,
+                                      CAMERA_CELL, targets)
+            record.update({"path_goals": result.goals, f"path_found{suffix}": result.found,
+                           f"path_feasible{suffix}": result.feasible,
+                           f"path_length_ratio{suffix}": result.length_ratio})
+        records.append(record)
     return records
 
 
@@ -99,11 +108,23 @@ def free_calibration(samples: np.ndarray, probability: np.ndarray | None, floor:
         samples: bool ``(N, K, H, W)``; probability: float ``(N, H, W)`` P(floor), or None
             for the samples' mean.
     """
-    p = method_probability(samples, probability)
-    marked = p >= threshold
+    return free_scores(free_marked(samples, probability, threshold), floor, region)
+
+
+def free_marked(samples: np.ndarray, probability: np.ndarray | None,
+                threshold: float = FREE_THRESHOLD) -> np.ndarray:
+    """bool ``(N, H, W)``: the cells a map marks free, P(floor) >= ``threshold`` and, for
+    K > 1, every sample floor (``flatlands complete``'s trinary rule; the observed cells
+    carry their evidence, 1 on F_obs and 0 elsewhere, in the clamped samples).
+
+    Args:
+        samples: bool ``(N, K, H, W)``; probability: float ``(N, H, W)`` P(floor), or None
+            for the samples' mean.
+    """
+    marked = method_probability(samples, probability) >= threshold
     if samples.shape[1] > 1:
         marked &= samples.all(axis=1)
-    return free_scores(marked, floor, region)
+    return marked
 
 
 def free_scores(marked: np.ndarray, floor: np.ndarray, region: np.ndarray
@@ -185,7 +206,8 @@ def score_batch(
         record["pbin"] = {key: bins[key][i].tolist() for key in calibration.HISTOGRAM_KEYS}
         records.append(record)
     if paths:
-        for record, extra in zip(records, path_records(observations, samples, paths),
+        for record, extra in zip(records, path_records(observations, samples, paths,
+                                                       probability=probability),
                                  strict=True):
             record.update(extra)
     return records

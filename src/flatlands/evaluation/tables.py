@@ -9,12 +9,14 @@ first sample of every method.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from flatlands.evaluation import calibration
+from flatlands.evaluation.scoring import PATH_COLUMNS
 from flatlands.files import format_stat
 from flatlands.metrics import mean_std
 
@@ -104,8 +106,8 @@ def summarize(records: Sequence[Record], method: str, samples: int) -> dict[str,
            if records and "free_precision" in records[0] else {}),
         **({"probability": calibration.summary(records)}
            if records and "pbin" in records[0] else {}),
-        **({"paths": {column: _stat(records, column) for column in
-                      ("path_goals", "path_found", "path_feasible", "path_length_ratio")}}
+        **({"paths": {column: _stat(records, column) for column in PATH_COLUMNS
+                      if all(column in r for r in records)}}
            if records and "path_feasible" in records[0] else {}),
     }
 
@@ -114,6 +116,17 @@ def summarize(records: Sequence[Record], method: str, samples: int) -> dict[str,
 
 CURVE_THRESHOLDS: tuple[float, ...] = (0.5, 0.8, 0.95, 1.0)
 """Thresholds of the free-space curve shown in the tables (all of them are in the summary)."""
+
+
+def _path_cells(summary: dict[str, Any]) -> list[str]:
+    """The path-feasibility row's cells; an en dash for the free-cell planning an evaluation
+    written before it lacks."""
+    paths = summary["paths"]
+    cells = [format_stat(paths[column]) if column in paths else "–" for column in PATH_COLUMNS]
+    found, feasible = (paths.get(column, [math.nan])[0]
+                       for column in ("path_found_free", "path_feasible_free"))
+    trust = feasible / found if found > 0 else math.nan
+    return [*cells, "–" if math.isnan(trust) else f"{trust:.3f}"]
 
 
 def _curve_cells(summary: dict[str, Any]) -> list[str]:
@@ -279,13 +292,16 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
     if all("paths" in s for s in summaries):
         section(
             "Path feasibility",
-            "From the camera to goals on true floor in U & V, planned on the first sample "
-            "(8-connected, no corner cutting, the robot's footprint free): the share of goals "
-            "with a path, the share whose path lies on true floor, and a feasible path's "
-            "length over the shortest in the truth.",
-            ["Method", "K", "goals", "found ↑", "feasible ↑", "length ratio"],
-            _rows(summaries, lambda s: [format_stat(s["paths"][m]) for m in (
-                "path_goals", "path_found", "path_feasible", "path_length_ratio")]),
+            "From the camera to goals on true floor in U & V (8-connected, no corner "
+            "cutting, the robot's footprint free), planned on the first sample and on the "
+            "cells the map marks free (P(floor) >= 0.8 and, K > 1, every sample floor: the "
+            "trinary map a planner gets): the share of goals with a path, the share whose "
+            "path lies on true floor, a feasible path's length over the shortest in the "
+            "truth, and of the paths found on the free cells the share feasible (the share "
+            "of means: the planner's trust).",
+            ["Method", "K", "goals", "found ↑", "feasible ↑", "length ratio",
+             "free cells: found ↑", "feasible ↑", "length ratio", "feasible / found ↑"],
+            _rows(summaries, _path_cells),
         )
     section(
         "Boundary variance", "Mean per-cell variance on the interior (>= 7 cells from GT "
