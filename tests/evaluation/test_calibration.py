@@ -40,6 +40,10 @@ def test_a_hand_worked_case():
     result = free_calibration(two, probability, floor, region)
     assert result["free_precision"][0] == pytest.approx(1 / 2)
     assert result["free_recall"][0] == pytest.approx(1 / 5)
+    # from P >= 0.9 on: (0,0) and (1,0), both floor
+    result = free_calibration(one, probability, floor, region, threshold=0.9)
+    assert result["free_precision"][0] == 1.0
+    assert result["free_recall"][0] == pytest.approx(2 / 5)
     # nothing marked: precision is undefined (NaN), recall 0
     result = free_calibration(one, np.zeros((1, 2, 4)), floor, region)
     assert np.isnan(result["free_precision"][0]) and result["free_recall"][0] == 0
@@ -64,6 +68,48 @@ def test_all_floor_is_as_precise_as_the_floor_is_common(tmp_path):
     assert float(row["free_precision"]) == pytest.approx((floor & region).sum() / region.sum())
     assert float(row["free_recall"]) == 1.0
     assert "## Free-space calibration" in (out / "tables.md").read_text()
+
+
+def test_evaluate_scores_the_free_threshold_it_is_given(tmp_path):
+    from tests.zoo.test_zoo import _unet_run
+
+    from flatlands.methods import create_method
+
+    floor = np.zeros((256, 256), dtype=bool)
+    floor[40:200, 30:220] = True
+    seen = np.zeros((256, 256), dtype=bool)
+    seen[150:, 60:200] = True
+    observation = Observation(obs_id="o", floor=floor, valid=np.ones((256, 256), dtype=bool),
+                              observed_floor=floor & seen, unobserved=~seen, split="test",
+                              source="ScanNet")
+    data = tmp_path / "release"
+    write_release([observation], data)
+    run = _unet_run(tmp_path)
+    # the method's own probability, as complete's map uses it
+    _, p = create_method("unet", run, conditioning="open").complete_with_probability(
+        observation.observed_floor[None], ~seen[None], 1, seed=[0])
+    region = ~seen
+    rows = {}
+    for threshold in ("0.8", "0.5"):
+        out = tmp_path / f"t{threshold}"
+        assert main(["evaluate", "--data", str(data), "--method", "unet", "--checkpoint",
+                     str(run), "--conditioning", "open", "--free-threshold", threshold,
+                     "--out", str(out), "--quiet"]) == 0
+        with open(out / "per_observation.csv") as stream:
+            (rows[threshold],) = list(csv.DictReader(stream))
+        marked = (p[0] >= float(threshold)) & region
+        recall = (marked & floor).sum() / (floor & region).sum()
+        assert float(rows[threshold]["free_recall"]) == pytest.approx(recall)
+        run_json = json.loads((out / "run.json").read_text())
+        summary = json.loads((out / "summary.json").read_text())
+        # only a changed threshold is recorded and named, so earlier runs still resume
+        assert ("free_threshold" in run_json) == (threshold != "0.8")
+        assert ("[free P >= 0.5]" in summary["method"]) == (threshold == "0.5")
+    assert float(rows["0.5"]["free_recall"]) > float(rows["0.8"]["free_recall"])
+    # another threshold into the same output is another run: refused
+    assert main(["evaluate", "--data", str(data), "--method", "unet", "--checkpoint",
+                 str(run), "--conditioning", "open", "--free-threshold", "0.6",
+                 "--out", str(tmp_path / "t0.5"), "--quiet"]) == 2
 
 
 def _four_cells() -> tuple[np.ndarray, np.ndarray, np.ndarray]:

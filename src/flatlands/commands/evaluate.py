@@ -6,12 +6,14 @@ import argparse
 
 from flatlands.commands._common import (
     COUNT,
+    POSITIVE_REAL,
     add_conditioning_argument,
     add_data_arguments,
     add_method_arguments,
     split_value,
 )
 from flatlands.evaluation.runner import GALLERY_SIZE, compare, evaluate
+from flatlands.evaluation.scoring import FREE_THRESHOLD
 from flatlands.evaluation.sources import (
     PredictionSamples,
     check_sampler_options,
@@ -47,6 +49,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "free (P(floor) >= 0.8, the samples agreeing), and check the paths "
                         "against the truth (columns path_found, path_feasible, "
                         "path_length_ratio and the same with _free; default: 0, not scored)")
+    parser.add_argument("--free-threshold", type=POSITIVE_REAL, default=FREE_THRESHOLD,
+                        metavar="P", help="the free-space columns (free_precision, "
+                        "free_recall, path_*_free) mark a cell free from this floor "
+                        "probability on, with K > 1 only where every sample says floor, as "
+                        f"complete's --free-threshold (default: {FREE_THRESHOLD:g})")
     data = parser.add_argument_group("data")
     add_data_arguments(data)
     for action in data._group_actions:
@@ -70,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
                    every=args.every, skip_invalid=args.skip_invalid,
                    ood_sources=tuple(args.ood_source) if args.ood_source else None,
                    overwrite=args.overwrite, progress=not args.quiet,
-                   gallery=args.gallery, paths=args.paths)
+                   gallery=args.gallery, paths=args.paths,
+                   free_threshold=args.free_threshold)
     swept = [name for name in SWEEP_PARAMETERS if len(getattr(args, name) or ()) > 1]
     if len(swept) > 1:
         parser.error("sweep one of --guidance and --steps at a time")

@@ -32,6 +32,7 @@ from flatlands.evaluation.calibration import HISTOGRAM_KEYS, histogram_columns
 from flatlands.evaluation.scoring import (
     ATTRIBUTE_COLUMNS,
     CALIBRATION_COLUMNS,
+    FREE_THRESHOLD,
     METRIC_COLUMNS,
     PATH_COLUMNS,
     score_batch,
@@ -155,6 +156,7 @@ def evaluate(
     progress: bool = True,
     gallery: int = GALLERY_SIZE,
     paths: int = 0,
+    free_threshold: float = FREE_THRESHOLD,
 ) -> dict[str, Any]:
     """Score ``source`` on the observations of ``data`` and write ``OUT`` (see module doc).
 
@@ -177,11 +179,16 @@ def evaluate(
             ``OUT/gallery`` (they do not change the scores, so not part of ``run.json``).
         paths: path-feasibility goals per observation (0: not scored;
             :func:`~flatlands.evaluation.scoring.path_records`).
+        free_threshold: the free-space columns mark a cell free from this P(floor) on
+            (``0 < t <= 1``; :func:`~flatlands.evaluation.scoring.free_marked`); another
+            than the default is recorded in ``run.json`` and named in the row label.
 
     Returns:
         The summary dict (also written to ``OUT/summary.json``).
     """
     out = Path(out)
+    if not 0.0 < free_threshold <= 1.0:
+        raise FlatLandsDataError("--free-threshold", f"must be in (0, 1], got {free_threshold}")
     observations = open_observations(
         data, split=split, skip_invalid=skip_invalid,
         ood_sources=None if ood_sources is None else tuple(ood_sources),
@@ -198,6 +205,8 @@ def evaluate(
         settings["every"] = every
     if paths:
         settings["paths"] = paths
+    if free_threshold != FREE_THRESHOLD:  # recorded only when changed, as every is
+        settings["free_threshold"] = free_threshold
     fresh = not (out / RUN_FILE).exists()  # no earlier run here: a failure removes its files
     created = [path for path in (out, *(out / name for name in _RUN_OUTPUTS))
                if not path.exists()]
@@ -209,7 +218,7 @@ def evaluate(
                 remove_temporary_files(folder)  # left by a killed run
         return _score(observations, indices, source, out, data, batch_size=batch_size,
                       skip_invalid=skip_invalid, progress=progress, gallery=gallery,
-                      settings=settings, paths=paths)
+                      settings=settings, paths=paths, free_threshold=free_threshold)
     except Exception:  # not KeyboardInterrupt: an interrupted run stays resumable
         if fresh:
             _remove_created(out, created)
@@ -260,7 +269,8 @@ def _warn_unmatched(source: SampleSource, observations: Any, data: str | Path) -
 
 def _score(observations: Any, indices: Sequence[int], source: SampleSource, out: Path,
            data: str | Path, *, batch_size: int, skip_invalid: bool, progress: bool,
-           gallery: int, settings: dict[str, Any], paths: int = 0) -> dict[str, Any]:
+           gallery: int, settings: dict[str, Any], paths: int = 0,
+           free_threshold: float = FREE_THRESHOLD) -> dict[str, Any]:
     """Score the batches of ``indices`` (resuming finished ones) and write the results."""
     count = len(indices)
     records: list[dict[str, Any]] = []
@@ -290,7 +300,8 @@ def _score(observations: Any, indices: Sequence[int], source: SampleSource, out:
                 samples, probability = source.samples_and_probability(batch)
             else:
                 samples = source(batch)
-            batch_records = score_batch(batch, samples, paths, probability) if batch else []
+            batch_records = (score_batch(batch, samples, paths, probability, free_threshold)
+                             if batch else [])
             for i, obs in enumerate(batch):
                 if start + i < gallery:  # skipped invalid ones only shift the gallery
                     write_prediction(out / GALLERY_DIR, obs.obs_id, samples[i])
@@ -304,7 +315,9 @@ def _score(observations: Any, indices: Sequence[int], source: SampleSource, out:
         raise FlatLandsDataError(data, "every observation was invalid; nothing scored")
 
     samples = len(records[0]["best_of_k"])
-    summary = summarize(records, source.label, samples)
+    label = source.label + ("" if free_threshold == FREE_THRESHOLD
+                            else f" [free P >= {free_threshold:g}]")
+    summary = summarize(records, label, samples)
     summary["skipped_invalid"] = len(skipped)
     summary["conditioning"] = getattr(source, "conditioning", "paper")
     summary["settings"] = settings

@@ -50,21 +50,21 @@ robot stands there, though the camera never sees it)."""
 
 
 def path_records(observations: Sequence[Observation], samples: np.ndarray, goals: int,
-                 seed: int = 0, probability: np.ndarray | None = None
-                 ) -> list[dict[str, float]]:
+                 seed: int = 0, probability: np.ndarray | None = None,
+                 free_threshold: float = FREE_THRESHOLD) -> list[dict[str, float]]:
     """Path feasibility (:data:`PATH_COLUMNS`) from the camera cell to up to ``goals`` goals
     drawn on true floor in U & V (seeded by ``(seed, obs_id)``), checked against F*
     (:func:`flatlands.planning.path_feasibility`); planned with the robot's footprint free
     on each observation's first completion, and (``*_free``) on the cells its map marks free
-    (:func:`free_marked` of ``samples`` and ``probability``: what a planner given the
-    trinary map may drive through)."""
+    (:func:`free_marked` of ``samples`` and ``probability`` at ``free_threshold``: what a
+    planner given the trinary map may drive through)."""
     from flatlands.grid import CAMERA_CELL
     from flatlands.methods.base import observation_seed
     from flatlands.planning import path_feasibility, sample_goals
 
     rows, cols = np.indices(samples.shape[-2:])
     footprint = np.hypot(rows - CAMERA_CELL[0], cols - CAMERA_CELL[1]) <= ROBOT_RADIUS_CELLS
-    free = free_marked(samples, probability)
+    free = free_marked(samples, probability, free_threshold)
     records = []
     for index, obs in enumerate(observations):
         rng = np.random.default_rng(observation_seed(seed, obs.obs_id))
@@ -149,7 +149,7 @@ def free_scores(marked: np.ndarray, floor: np.ndarray, region: np.ndarray
 
 def score_batch(
     observations: Sequence[Observation], samples: np.ndarray, paths: int = 0,
-    probability: np.ndarray | None = None,
+    probability: np.ndarray | None = None, free_threshold: float = FREE_THRESHOLD,
 ) -> list[dict[str, Any]]:
     """Score K completions per observation.
 
@@ -159,6 +159,8 @@ def score_batch(
         paths: path-feasibility goals per observation (0: none; :func:`path_records`).
         probability: float ``(N, H, W)`` the method's floor probability (None: the samples'
             mean), for :data:`CALIBRATION_COLUMNS`.
+        free_threshold: a cell is marked free from this P(floor) on (:func:`free_marked`),
+            for :data:`CALIBRATION_COLUMNS` and the ``*_free`` path columns.
 
     Returns:
         N records (dicts) with :data:`ATTRIBUTE_COLUMNS`, :data:`METRIC_COLUMNS`,
@@ -188,7 +190,7 @@ def score_batch(
         "f1_best": spread["f1_best"], "iou_mean": spread["iou_mean"],
         "mes": spread["mes"], "var": spread["var"],
         "var_interior": boundary["var_interior"], "var_boundary": boundary["var_boundary"],
-        **free_calibration(samples, p_floor, maps["floor"], region),
+        **free_calibration(samples, p_floor, maps["floor"], region, free_threshold),
     }
     bins = calibration.histogram(p_floor, maps["floor"], region)
     records = []
@@ -206,8 +208,8 @@ def score_batch(
         record["pbin"] = {key: bins[key][i].tolist() for key in calibration.HISTOGRAM_KEYS}
         records.append(record)
     if paths:
-        for record, extra in zip(records, path_records(observations, samples, paths,
-                                                       probability=probability),
-                                 strict=True):
+        extras = path_records(observations, samples, paths, probability=probability,
+                              free_threshold=free_threshold)
+        for record, extra in zip(records, extras, strict=True):
             record.update(extra)
     return records

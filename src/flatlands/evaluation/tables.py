@@ -268,8 +268,9 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
     if all("calibration" in s for s in summaries):
         section(
             "Free-space calibration",
-            "On M_eval: of the cells marked free (P(floor) >= 0.8 and, K > 1, every sample "
-            "floor; P the samples' mean or a deterministic model's own probability) the "
+            "On M_eval: of the cells marked free (P(floor) >= 0.8, or the threshold the row "
+            "names, and, K > 1, every sample floor; P the samples' mean or a deterministic "
+            "model's own probability) the "
             "share truly floor (precision: the planner's safety), and of the truly free "
             "cells the share marked free (recall: its reach). Mean ± std over observations.",
             ["Method", "K", "free precision ↑", "free recall ↑"],
@@ -294,8 +295,8 @@ def table_sections(summaries: Sequence[dict[str, Any]]) -> list[tuple[str, str]]
             "Path feasibility",
             "From the camera to goals on true floor in U & V (8-connected, no corner "
             "cutting, the robot's footprint free), planned on the first sample and on the "
-            "cells the map marks free (P(floor) >= 0.8 and, K > 1, every sample floor: the "
-            "trinary map a planner gets): the share of goals with a path, the share whose "
+            "cells the map marks free (as in the free-space calibration: the trinary map a "
+            "planner gets): the share of goals with a path, the share whose "
             "path lies on true floor, a feasible path's length over the shortest in the "
             "truth, and of the paths found on the free cells the share feasible (the share "
             "of means: the planner's trust).",
