@@ -9,13 +9,17 @@
 #
 # Small (default): a 100-scene build, every 4th observation of each. --full: the card's
 # build, every 8th procedural test and every 2nd KTH observation (127 and 125): about
-# 40 min here (each K = 16 evaluation 11 min, the multi-view part 7.5 min and its two
+# 47 min here (each K = 16 evaluation 11 min, the multi-view part 7.5 min and its two
 # builds 3.4 min).
 #
 # Then why KTH's target is out of reach: what M_eval's non-floor cells are and how far
 # floor lies from F_obs (unseen_nonfloor.py), and the curves on multi-view KTH evidence
 # (the KTH build with --extra-views 2 and 8: views from up to 8 earlier poses behind the
 # camera united, as a robot that has looked from more places has them).
+#
+# Last, the planner's side on KTH (about 7 min --full): paths from the camera to 50 goals
+# per observation planned on the cells each map marks free (evaluate --paths 50), for the
+# U-Net at --free-threshold 0.8 to 0.95 and the samplers' agreement of K = 4.
 source "$(dirname "$0")/common.sh"
 procedural_store
 real_maps
@@ -73,3 +77,25 @@ for n in 2 8; do
     sed -n '/^## Free-space curve/,/^## /p' "$OUT/$method/kth_mv$n/tables.md" | sed '$d'
   done
 done
+
+echo "== planning on the map's free cells (KTH, 50 goals per observation)"
+PATHS=$OUT/paths
+runs=()
+for method in all_floor pconv_unet; do
+  flatlands evaluate --data "$KTH" --split all --every "$EVERY_KTH" --method $method \
+    --conditioning open --paths 50 --quiet --out "$PATHS/$method" >/dev/null
+  runs+=("$PATHS/$method")
+done
+for t in 0.8 0.85 0.88 0.9 0.92 0.95; do
+  flatlands evaluate --data "$KTH" --split all --every "$EVERY_KTH" --method unet \
+    --conditioning open --paths 50 --free-threshold $t --quiet --out "$PATHS/unet-$t" >/dev/null
+  runs+=("$PATHS/unet-$t")
+done
+for method in fm_residual fm_residual_distilled; do
+  echo "evaluating $method with paths"
+  flatlands evaluate --data "$KTH" --split all --every "$EVERY_KTH" --method $method -K 4 \
+    --conditioning open --paths 50 --quiet --out "$PATHS/$method" >/dev/null
+  runs+=("$PATHS/$method")
+done
+flatlands evaluate --compare "${runs[@]}" --out "$PATHS/compare" |
+  sed -n '/^## Path feasibility/,/^## /p' | sed '$d'
