@@ -95,6 +95,11 @@ def test_evaluate_paths_writes_the_columns_and_the_table(tmp_path):
     assert json.loads((out / "run.json").read_text())["paths"] == 50
     tables = (out / "tables.md").read_text()
     assert "## Path feasibility" in tables and "feasible / found" in tables
+    # the report recomputes the table from the CSV
+    report = tmp_path / "report"
+    assert main(["report", str(out), "--out", str(report)]) == 0
+    section = (report / "report.md").read_text().split("## Path feasibility")[1]
+    assert "| all_floor | 1 | 50.000 ± 0.000 | 1.000 ± 0.000 |" in section
     plain = tmp_path / "plain"
     assert main(["evaluate", "--data", str(data), "--method", "all_floor", "--out",
                  str(plain), "--quiet"]) == 0

@@ -26,7 +26,12 @@ from typing import Any
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.calibration import HISTOGRAM_KEYS, PROBABILITY_EDGES
 from flatlands.evaluation.runner import CSV_FILE, GALLERY_DIR, RUN_FILE, SUMMARY_FILE
-from flatlands.evaluation.scoring import ATTRIBUTE_COLUMNS, CALIBRATION_COLUMNS, METRIC_COLUMNS
+from flatlands.evaluation.scoring import (
+    ATTRIBUTE_COLUMNS,
+    CALIBRATION_COLUMNS,
+    METRIC_COLUMNS,
+    PATH_COLUMNS,
+)
 from flatlands.evaluation.sweep import SWEEP_JSON
 from flatlands.evaluation.tables import summarize
 from flatlands.methods import method_classes
@@ -119,6 +124,9 @@ def parse_record(row: dict[str, str], where: Path) -> dict[str, Any]:
                        if name.startswith("best_of_"))
         record["best_of_k"] = [_float(value) for _, value in curve]
         for column in CALIBRATION_COLUMNS:  # absent in evaluations older than issue 16
+            if column in row:
+                record[column] = _float(row[column])
+        for column in PATH_COLUMNS:  # only with evaluate --paths (*_free: since issue 16)
             if column in row:
                 record[column] = _float(row[column])
         if "pbin00_cells" in row:
