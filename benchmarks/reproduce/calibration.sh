@@ -9,7 +9,7 @@
 #
 # Small (default): a 100-scene build, every 4th observation of each. --full: the card's
 # build, every 8th procedural test and every 2nd KTH observation (127 and 125): about
-# 47 min here (each K = 16 evaluation 11 min, the multi-view part 7.5 min and its two
+# 63 min here (each K = 16 evaluation 11 min, the multi-view part 7.5 min and its two
 # builds 3.4 min).
 #
 # Then why KTH's target is out of reach: what M_eval's non-floor cells are and how far
@@ -17,9 +17,10 @@
 # (the KTH build with --extra-views 2 and 8: views from up to 8 earlier poses behind the
 # camera united, as a robot that has looked from more places has them).
 #
-# Last, the planner's side on KTH (about 7 min --full): paths from the camera to 50 goals
-# per observation planned on the cells each map marks free (evaluate --paths 50), for the
-# U-Net at --free-threshold 0.8 to 0.95 and the samplers' agreement of K = 4.
+# Last, the planner's side on KTH (about 23 min --full, 16 of them fm_residual at K = 8 and
+# 16): paths from the camera to 50 goals per observation planned on the cells each map
+# marks free (evaluate --paths 50), for the U-Net at --free-threshold 0.8 to 0.95 and the
+# samplers' agreement of K = 4, 8 and 16.
 source "$(dirname "$0")/common.sh"
 procedural_store
 real_maps
@@ -96,6 +97,12 @@ for method in fm_residual fm_residual_distilled; do
   flatlands evaluate --data "$KTH" --split all --every "$EVERY_KTH" --method $method -K 4 \
     --conditioning open --paths 50 --quiet --out "$PATHS/$method" >/dev/null
   runs+=("$PATHS/$method")
+done
+for k in 8 16; do  # more samples that must agree: a more cautious map
+  echo "evaluating fm_residual at K = $k with paths"
+  flatlands evaluate --data "$KTH" --split all --every "$EVERY_KTH" --method fm_residual \
+    -K $k --conditioning open --paths 50 --quiet --out "$PATHS/fm_residual-k$k" >/dev/null
+  runs+=("$PATHS/fm_residual-k$k")
 done
 flatlands evaluate --compare "${runs[@]}" --out "$PATHS/compare" |
   sed -n '/^## Path feasibility/,/^## /p' | sed '$d'
