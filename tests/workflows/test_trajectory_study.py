@@ -19,6 +19,7 @@ from flatlands.workflows.trajectory_study import (
     MIN_PATH_M,
     _noisy,
     free_space_scores,
+    marked_free,
     robot_path,
     truth_on_map,
 )
@@ -119,6 +120,10 @@ def test_free_space_scores_count_the_never_observed_cells_a_planner_would_use():
     agree[0, 3] = 0.0
     agreed = free_space_scores(probability, observed, floor, region, agree=agree)
     assert agreed["free_precision"] == 1.0 and agreed["free_recall"] == pytest.approx(2 / 5)
+    # the free cells a planner gets: never NaN, P >= 0.8, and no sample against
+    assert marked_free(np.array([[nan, 0.9, 0.9, 0.5, 1.0]]),
+                       np.array([[nan, 0.0, nan, 1.0, 1.0]])).tolist() == [
+        [False, False, True, False, True]]
     nothing = free_space_scores(np.full((3, 4), 0.5), observed, floor, region)
     assert math.isnan(nothing["free_precision"]) and nothing["free_recall"] == 0
     assert recall_cell(nan, nan) == "–" and recall_cell(0.25, 0.99) == "0.250 (t = 0.99)"
@@ -141,6 +146,8 @@ def test_the_study_runs_end_to_end_and_repeats_under_its_seed(tmp_path, capsys):
     # everything the robot observed stays in the completed map, so completion can only add
     # floor: with All-Floor every truly free goal near the path is reachable
     assert row["paths_completed"]["found"] >= row["paths_observed"]["found"]
+    # its completed P is 1, so its free cells are its completed ones: the same plans
+    assert row["paths_free"] == row["paths_completed"]
     # All-Floor completes every never observed cell in a window with P = 1: its free
     # precision is the floor share of its P = 1 bin, and it marks no cell below that
     assert row["pbin"]["cells"][1:-1] == [0] * (len(row["pbin"]["cells"]) - 2)
@@ -187,7 +194,7 @@ def test_the_report_reads_studies_written_before_the_free_space_scores():
     means = {"final_iou": 0.4, "final_iou_completed": 0.8, "frames_saved": 0.5,
              "feasible_observed": 0.25, "feasible_completed": 0.5,
              "length_ratio_completed": 1.25}
-    new = {**means, "free_precision": 0.9, "free_recall": 0.75}
+    new = {**means, "free_precision": 0.9, "free_recall": 0.75, "feasible_free": 0.4}
     study = {"config": {"scenes": 2, "seed": 1, "frames": 4, "odometry_noise_m": 0.0,
                         "odometry_noise_deg": 0.0},
              "methods": [{"method": "old", "samples": 1, "scenes": [{}], "means": means},
@@ -197,7 +204,8 @@ def test_the_report_reads_studies_written_before_the_free_space_scores():
                              **new, "recall_at_098": math.nan, "threshold_at_098": math.nan}}]}
     rows = trajectory_table(study).splitlines()[-3:]
     assert rows == [
-        "| old | 1 | 1 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | – | – |",
-        "| new | 4 | 2 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | 0.900 / 0.750 | "
+        "| old | 1 | 1 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | – | – | – |",
+        "| new | 4 | 2 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | 40% | 0.900 / 0.750 | "
         "0.500 (t = 0.99) |",
-        "| never | 4 | 2 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | 0.900 / 0.750 | – |"]
+        "| never | 4 | 2 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | 40% | 0.900 / 0.750 | "
+        "– |"]

@@ -2,7 +2,8 @@
 own ``trajectory_study.md`` and for the report, which reads ``trajectory_study.json``.
 
 Studies written before the free-space scores (issue 16) have no ``free_precision``,
-``free_recall`` or ``recall_at_098`` in their means; their cells read an en dash.
+``free_recall``, ``recall_at_098`` or ``feasible_free`` in their means; their cells read an
+en dash.
 """
 
 from __future__ import annotations
@@ -17,8 +18,8 @@ point of the curve reaches it)."""
 MEANS_HEADER = (
     "| method | K | scenes | final IoU, observed | final IoU, completed | frames saved | "
     "feasible paths, observed | feasible paths, completed | path length / shortest | "
-    "free precision / recall | recall at precision 0.98 |\n"
-    "|---|---|---|---|---|---|---|---|---|---|---|")
+    "feasible paths, free cells | free precision / recall | recall at precision 0.98 |\n"
+    "|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def recall_cell(recall: float, threshold: float) -> str:
@@ -31,6 +32,10 @@ def _free_cell(means: dict[str, Any]) -> str:
     if "free_precision" not in means:
         return MISSING
     return f"{means['free_precision']:.3f} / {means['free_recall']:.3f}"
+
+
+def _share_cell(means: dict[str, Any], key: str) -> str:
+    return f"{means[key]:.0%}" if key in means else MISSING
 
 
 def _recall_cell(means: dict[str, Any]) -> str:
@@ -47,7 +52,8 @@ def means_row(entry: dict[str, Any]) -> str:
             f"{means['final_iou']:.3f} | {means['final_iou_completed']:.3f} | "
             f"{means['frames_saved']:.0%} | {means['feasible_observed']:.0%} | "
             f"{means['feasible_completed']:.0%} | {means['length_ratio_completed']:.3f} | "
-            f"{_free_cell(means)} | {_recall_cell(means)} |")
+            f"{_share_cell(means, 'feasible_free')} | {_free_cell(means)} | "
+            f"{_recall_cell(means)} |")
 
 
 def means_table(study: dict[str, Any]) -> str:

@@ -27,7 +27,8 @@ the region: of those its map marks free (completed P(floor) >= the free threshol
 with the K samples agreeing: ``flatlands fuse``'s rule) the share truly floor (free
 precision) and of those truly floor the share marked (free recall), per scene; and pooled
 over the scenes the free-space curve of P (:mod:`flatlands.evaluation.calibration`) and its
-highest recall at precision 0.98.
+highest recall at precision 0.98; and the same goals planned on those free cells (with the
+observed floor and the trail), as a planner given ``fuse``'s trinary map would.
 """
 
 from __future__ import annotations
@@ -192,6 +193,17 @@ def corridor(grid: Any, poses: list[Any], radius_m: float) -> np.ndarray:
     return ndimage.distance_transform_edt(centres) * CELL_SIZE_M <= radius_m
 
 
+def marked_free(probability: np.ndarray, agree: np.ndarray | None = None,
+                free_threshold: float = FREE_THRESHOLD) -> np.ndarray:
+    """bool ``(H, W)``: the completed cells ``fuse``'s map marks free, P >= ``free_threshold``
+    (NaN, never completed: not) unless ``agree`` is 0 there (one of the K samples said
+    non-floor; NaN sets no condition)."""
+    marked = np.nan_to_num(probability, nan=0.0) >= free_threshold
+    if agree is not None:
+        marked &= np.asarray(agree) != 0
+    return marked
+
+
 def free_space_scores(probability: np.ndarray, observed: np.ndarray, floor: np.ndarray,
                       region: np.ndarray, free_threshold: float = FREE_THRESHOLD,
                       agree: np.ndarray | None = None) -> dict[str, Any]:
@@ -214,9 +226,7 @@ def free_space_scores(probability: np.ndarray, observed: np.ndarray, floor: np.n
     """
     unseen = (region & ~observed)[None]
     p = np.nan_to_num(probability, nan=0.0)[None]
-    marked = p >= free_threshold
-    if agree is not None:
-        marked &= np.asarray(agree)[None] != 0
+    marked = marked_free(probability, agree, free_threshold)[None]
     scores = free_scores(marked, floor[None], unseen)
     counts = histogram(p, floor[None], unseen)
     return {**{key: float(values[0]) for key, values in scores.items()},
@@ -302,12 +312,15 @@ def study_scene(index: int, config: TrajectoryStudyConfig, method: Any, samples:
     trail = corridor(grid, fused_poses, ROBOT_RADIUS_M)
     observed_plan = path_feasibility(alone | trail, floor, start, goals)
     completed_plan = path_feasibility(alone | done | trail, floor, start, goals)
+    free = marked_free(grid.completed, grid.completed_agree) & (grid.observations == 0)
+    free_plan = path_feasibility(alone | free | trail, floor, start, goals)
     return {"scene": scene.metadata.scene_id, "frames": len(snapshots),
             "fused": len(fused_poses), "path_m": float(np.sum(np.hypot(
                 np.diff([p[0] for p in path]), np.diff([p[1] for p in path])))),
             **curves, "frames_to_final_iou": reached,
             "frames_saved": 1.0 - reached / len(snapshots),
             "paths_observed": asdict(observed_plan), "paths_completed": asdict(completed_plan),
+            "paths_free": asdict(free_plan),
             **free_space_scores(grid.completed, grid.observed(), floor, region,
                                 agree=grid.completed_agree)}
 
@@ -328,6 +341,8 @@ def method_means(rows: list[dict[str, Any]]) -> dict[str, float]:
         "frames_saved": _mean([row["frames_saved"] for row in rows]),
         "feasible_observed": _mean([row["paths_observed"]["feasible"] for row in rows]),
         "feasible_completed": _mean([row["paths_completed"]["feasible"] for row in rows]),
+        "found_free": _mean([row["paths_free"]["found"] for row in rows]),
+        "feasible_free": _mean([row["paths_free"]["feasible"] for row in rows]),
         "length_ratio_completed": _mean([row["paths_completed"]["length_ratio"]
                                          for row in rows]),
         "free_precision": _mean([row["free_precision"] for row in rows]),
@@ -356,15 +371,16 @@ def render_markdown(summary: dict[str, Any]) -> str:
     for entry in summary["methods"]:
         lines += ["", f"## {entry['method']}", "",
                   "| scene | path (m) | IoU observed | IoU completed | frames to the final "
-                  "observed IoU | feasible, observed | feasible, completed | free precision "
-                  "/ recall |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "observed IoU | feasible, observed | feasible, completed | feasible, free "
+                  "cells | free precision / recall |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for row in entry["scenes"]:
             lines.append(
                 f"| {row['scene']} | {row['path_m']:.1f} | {row['iou'][-1]:.3f} | "
                 f"{row['iou_completed'][-1]:.3f} | {row['frames_to_final_iou']} of "
                 f"{row['frames']} | {row['paths_observed']['feasible']:.0%} | "
-                f"{row['paths_completed']['feasible']:.0%} | {row['free_precision']:.3f} / "
+                f"{row['paths_completed']['feasible']:.0%} | "
+                f"{row['paths_free']['feasible']:.0%} | {row['free_precision']:.3f} / "
                 f"{row['free_recall']:.3f} |")
     return "\n".join(lines) + "\n"
 
