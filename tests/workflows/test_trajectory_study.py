@@ -194,7 +194,8 @@ def test_the_report_reads_studies_written_before_the_free_space_scores():
     means = {"final_iou": 0.4, "final_iou_completed": 0.8, "frames_saved": 0.5,
              "feasible_observed": 0.25, "feasible_completed": 0.5,
              "length_ratio_completed": 1.25}
-    new = {**means, "free_precision": 0.9, "free_recall": 0.75, "feasible_free": 0.4}
+    new = {**means, "free_precision": 0.9, "free_recall": 0.75, "found_free": 0.5,
+           "feasible_free": 0.4}
     study = {"config": {"scenes": 2, "seed": 1, "frames": 4, "odometry_noise_m": 0.0,
                         "odometry_noise_deg": 0.0},
              "methods": [{"method": "old", "samples": 1, "scenes": [{}], "means": means},
@@ -205,7 +206,7 @@ def test_the_report_reads_studies_written_before_the_free_space_scores():
     rows = trajectory_table(study).splitlines()[-3:]
     assert rows == [
         "| old | 1 | 1 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | – | – | – |",
-        "| new | 4 | 2 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | 40% | 0.900 / 0.750 | "
-        "0.500 (t = 0.99) |",
-        "| never | 4 | 2 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | 40% | 0.900 / 0.750 | "
-        "– |"]
+        "| new | 4 | 2 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | 50% / 40% | 0.900 / 0.750 "
+        "| 0.500 (t = 0.99) |",
+        "| never | 4 | 2 | 0.400 | 0.800 | 50% | 25% | 50% | 1.250 | 50% / 40% | 0.900 / "
+        "0.750 | – |"]

@@ -2,8 +2,8 @@
 own ``trajectory_study.md`` and for the report, which reads ``trajectory_study.json``.
 
 Studies written before the free-space scores (issue 16) have no ``free_precision``,
-``free_recall``, ``recall_at_098`` or ``feasible_free`` in their means; their cells read an
-en dash.
+``free_recall``, ``recall_at_098``, ``found_free`` or ``feasible_free`` in their means;
+their cells read an en dash.
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ point of the curve reaches it)."""
 MEANS_HEADER = (
     "| method | K | scenes | final IoU, observed | final IoU, completed | frames saved | "
     "feasible paths, observed | feasible paths, completed | path length / shortest | "
-    "feasible paths, free cells | free precision / recall | recall at precision 0.98 |\n"
+    "paths on free cells, found / feasible | free precision / recall | recall at precision "
+    "0.98 |\n"
     "|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
@@ -34,8 +35,10 @@ def _free_cell(means: dict[str, Any]) -> str:
     return f"{means['free_precision']:.3f} / {means['free_recall']:.3f}"
 
 
-def _share_cell(means: dict[str, Any], key: str) -> str:
-    return f"{means[key]:.0%}" if key in means else MISSING
+def _free_paths_cell(means: dict[str, Any]) -> str:
+    if "feasible_free" not in means:
+        return MISSING
+    return f"{means['found_free']:.0%} / {means['feasible_free']:.0%}"
 
 
 def _recall_cell(means: dict[str, Any]) -> str:
@@ -52,7 +55,7 @@ def means_row(entry: dict[str, Any]) -> str:
             f"{means['final_iou']:.3f} | {means['final_iou_completed']:.3f} | "
             f"{means['frames_saved']:.0%} | {means['feasible_observed']:.0%} | "
             f"{means['feasible_completed']:.0%} | {means['length_ratio_completed']:.3f} | "
-            f"{_share_cell(means, 'feasible_free')} | {_free_cell(means)} | "
+            f"{_free_paths_cell(means)} | {_free_cell(means)} | "
             f"{_recall_cell(means)} |")
 
 
