@@ -49,7 +49,8 @@ def test_a_hand_worked_case():
     assert np.isnan(result["free_precision"][0]) and result["free_recall"][0] == 0
 
 
-def test_all_floor_is_as_precise_as_the_floor_is_common(tmp_path):
+def _room(tmp_path) -> tuple[Observation, np.ndarray, np.ndarray, object]:
+    """A rectangle of floor, its lower part seen: ``(observation, floor, seen, release)``."""
     floor = np.zeros((256, 256), dtype=bool)
     floor[40:200, 30:220] = True
     seen = np.zeros((256, 256), dtype=bool)
@@ -59,6 +60,11 @@ def test_all_floor_is_as_precise_as_the_floor_is_common(tmp_path):
                               source="ScanNet")
     data = tmp_path / "release"
     write_release([observation], data)
+    return observation, floor, seen, data
+
+
+def test_all_floor_is_as_precise_as_the_floor_is_common(tmp_path):
+    _, floor, seen, data = _room(tmp_path)
     out = tmp_path / "evaluation"
     assert main(["evaluate", "--data", str(data), "--method", "all_floor", "--out", str(out),
                  "--quiet"]) == 0
@@ -75,15 +81,7 @@ def test_evaluate_scores_the_free_threshold_it_is_given(tmp_path):
 
     from flatlands.methods import create_method
 
-    floor = np.zeros((256, 256), dtype=bool)
-    floor[40:200, 30:220] = True
-    seen = np.zeros((256, 256), dtype=bool)
-    seen[150:, 60:200] = True
-    observation = Observation(obs_id="o", floor=floor, valid=np.ones((256, 256), dtype=bool),
-                              observed_floor=floor & seen, unobserved=~seen, split="test",
-                              source="ScanNet")
-    data = tmp_path / "release"
-    write_release([observation], data)
+    observation, floor, seen, data = _room(tmp_path)
     run = _unet_run(tmp_path)
     # the method's own probability, as complete's map uses it
     _, p = create_method("unet", run, conditioning="open").complete_with_probability(
