@@ -362,9 +362,11 @@ def render_markdown(summary: dict[str, Any]) -> str:
         f"{config['odometry_noise_m']} m / {config['odometry_noise_deg']} deg per step; the "
         f"window at the camera completed after every frame; scored within "
         f"{CORRIDOR_RADIUS_M} m of the path. Free precision / recall: on the final map's "
-        f"never observed cells, those marked free (completed P(floor) >= {FREE_THRESHOLD}) "
-        "that are truly floor / the truly floor ones marked, per scene; recall at precision "
-        "0.98: the pooled free-space curve's (its t).",
+        f"never observed cells, those marked free (completed P(floor) >= {FREE_THRESHOLD}, "
+        "the K samples agreeing: fuse's rule) that are truly floor / the truly floor ones "
+        "marked, per scene; recall at precision 0.98: the pooled free-space curve's (its "
+        "t). Paths on free cells: the goals planned through the observed floor and those "
+        "cells.",
         "",
         means_table(summary),
     ]
