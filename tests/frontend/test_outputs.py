@@ -278,6 +278,11 @@ def test_maps_say_free_occupied_and_unknown_by_the_rule(tmp_path):
     assert np.array_equal(grid["data"][::-1].astype(np.int64), np.rot90(
         np.where(valid, expected, -1), k=-1))
     assert "P(floor) >= 0.8" in summary["map_rule"]
+    # the summary counts the map's cells as the reader sees them
+    assert summary["map_cells"] == {"free": int((trinary == 0).sum()),
+                                    "occupied": int((trinary == 100).sum()),
+                                    "unknown": int((trinary == -1).sum())}
+    assert sum(summary["map_cells"].values()) == 256 * 256
     assert (out / "completion.yaml").read_text().endswith("\n")
 
 

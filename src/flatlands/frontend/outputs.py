@@ -39,6 +39,9 @@ from flatlands.frontend.pipeline import FrameObservation
 from flatlands.frontend.rosmap_writer import (
     DEFAULT_FREE_THRESHOLD,
     DEFAULT_OCCUPIED_THRESHOLD,
+    FREE_VALUE,
+    OCCUPIED_VALUE,
+    UNKNOWN_VALUE,
     trinary_levels,
     write_ros_map,
 )
@@ -219,6 +222,8 @@ def write_outputs(
         write_ros_map(staging, levels, name="completion",
                       probability=completion.floor_probability, known=frame.valid)
         summary["map_rule"] = MAP_RULE.format(free=free_threshold, occupied=occupied_threshold)
+        summary["map_cells"] = {name: int((levels == value).sum()) for name, value in (
+            ("free", FREE_VALUE), ("occupied", OCCUPIED_VALUE), ("unknown", UNKNOWN_VALUE))}
         summary["timings"] = {**summary.get("timings", {}),
                               "writing": time.perf_counter() - start}
         summary["files"] = sorted([path.name for path in staging.iterdir()] + ["summary.json"])

@@ -342,8 +342,10 @@ def _run_single(task: CompleteTask, image: Path) -> int:
         summary = _process(context, image, depth_path, out, task.seed)
     except FrontEndError as error:
         raise FlatLandsDataError(image, str(error)) from error
+    cells = summary["map_cells"]
     print(f"wrote {out}: {summary['observed_floor_cells']} observed floor cells, "
-          f"{summary['unobserved_cells']} unobserved, K = {task.samples} "
+          f"{summary['unobserved_cells']} unobserved, K = {task.samples}; map "
+          f"{cells['free']} free, {cells['occupied']} occupied, {cells['unknown']} unknown "
           f"(camera {summary['camera_height_m']:.2f} m above the floor, models loaded in "
           f"{model_loading:.1f} s)")
     return 0
