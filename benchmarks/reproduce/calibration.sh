@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # README "Free-space calibration": free precision / recall at the default rule and the
-# free-space curve of the shipped U-Net, PConv-UNet and fm_residual (K = 4, Heun 5 and
-# Euler 1; K = 16, Heun 5) against All-Floor on KTH and the procedural test split, open
+# free-space curve of the shipped U-Net, PConv-UNet, fm_residual (K = 4, Heun 5 and
+# Euler 1; K = 16, Heun 5), its distilled 2-step sampler and the LaMa ensemble (K = 4)
+# against All-Floor on KTH and the procedural test split, open
 # conditioning (the curve and the reliability diagram are in each evaluation's tables.md;
 # flatlands report draws them). Needs the shared real maps.
 #
@@ -31,7 +32,7 @@ for set in proc kth; do
   data=$([ $set = proc ] && echo "$PROC_STORE" || echo "$KTH")
   split=$([ $set = proc ] && echo test || echo all)
   every=$([ $set = proc ] && echo "$EVERY_PROC" || echo "$EVERY_KTH")
-  for method in all_floor unet pconv_unet fm_residual; do
+  for method in all_floor unet pconv_unet fm_residual fm_residual_distilled lama_ensemble; do
     echo "evaluating $method on $set"
     flatlands evaluate --data "$data" --split $split --every "$every" --method $method -K 4 \
       --conditioning open --quiet --out "$OUT/$method/$set" >/dev/null
@@ -47,9 +48,11 @@ for metric in free_precision free_recall; do
   echo "== $metric (cells marked free at P(floor) >= 0.8 with the samples agreeing)"
   python "$HERE/table.py" --metric $metric --column "KTH=$OUT/{method}/kth" \
     --column "procedural=$OUT/{method}/proc" \
-    --methods all_floor unet pconv_unet fm_residual fm_residual-euler-1 fm_residual-k16
+    --methods all_floor unet pconv_unet fm_residual fm_residual-euler-1 fm_residual-k16 \
+    fm_residual_distilled lama_ensemble
 done
-for method in all_floor unet pconv_unet fm_residual fm_residual-euler-1 fm_residual-k16; do
+for method in all_floor unet pconv_unet fm_residual fm_residual-euler-1 fm_residual-k16 \
+    fm_residual_distilled lama_ensemble; do
   for set in kth proc; do
     echo "== $method on $set: the free-space curve"
     sed -n '/^## Free-space curve/,/^## /p' "$OUT/$method/$set/tables.md" | sed '$d'
