@@ -15,11 +15,11 @@ from flatlands import zoo
 from flatlands.cli import main
 from flatlands.evaluation.trajectory_tables import recall_cell
 from flatlands.scenes.scene import BEVScene, SceneMetadata
+from flatlands.workflows.fuse import marked_free
 from flatlands.workflows.trajectory_study import (
     MIN_PATH_M,
     _noisy,
     free_space_scores,
-    marked_free,
     robot_path,
     truth_on_map,
 )

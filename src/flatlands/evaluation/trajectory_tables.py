@@ -29,16 +29,11 @@ def recall_cell(recall: float, threshold: float) -> str:
     return MISSING if math.isnan(recall) else f"{recall:.3f} (t = {threshold:g})"
 
 
-def _free_cell(means: dict[str, Any]) -> str:
-    if "free_precision" not in means:
+def _pair_cell(means: dict[str, Any], first: str, second: str, spec: str) -> str:
+    """``first / second`` of ``means`` in format ``spec``, or an en dash for an older study."""
+    if second not in means:
         return MISSING
-    return f"{means['free_precision']:.3f} / {means['free_recall']:.3f}"
-
-
-def _free_paths_cell(means: dict[str, Any]) -> str:
-    if "feasible_free" not in means:
-        return MISSING
-    return f"{means['found_free']:.0%} / {means['feasible_free']:.0%}"
+    return f"{means[first]:{spec}} / {means[second]:{spec}}"
 
 
 def _recall_cell(means: dict[str, Any]) -> str:
@@ -55,7 +50,8 @@ def means_row(entry: dict[str, Any]) -> str:
             f"{means['final_iou']:.3f} | {means['final_iou_completed']:.3f} | "
             f"{means['frames_saved']:.0%} | {means['feasible_observed']:.0%} | "
             f"{means['feasible_completed']:.0%} | {means['length_ratio_completed']:.3f} | "
-            f"{_free_paths_cell(means)} | {_free_cell(means)} | "
+            f"{_pair_cell(means, 'found_free', 'feasible_free', '.0%')} | "
+            f"{_pair_cell(means, 'free_precision', 'free_recall', '.3f')} | "
             f"{_recall_cell(means)} |")
 
 

@@ -341,6 +341,18 @@ def map_origin_m(origin: tuple[float, float], height: int) -> tuple[float, float
     return -(origin[1] + 0.5) * CELL_SIZE_M, (origin[0] - height + 0.5) * CELL_SIZE_M
 
 
+def marked_free(probability: np.ndarray, agree: np.ndarray | None = None,
+                free_threshold: float = 0.8) -> np.ndarray:
+    """bool ``(H, W)``: the completed cells the fused map marks free (:func:`trinary_map`, the
+    trajectory study), P >= ``free_threshold`` (NaN, never completed: not) unless ``agree``
+    is 0 there (one of the K samples said
+    non-floor; NaN sets no condition)."""
+    marked = np.nan_to_num(probability, nan=0.0) >= free_threshold
+    if agree is not None:
+        marked &= np.asarray(agree) != 0
+    return marked
+
+
 def trinary_map(probability: np.ndarray, observed: np.ndarray | None = None,
                 free_threshold: float = 0.8, occupied_threshold: float = 0.2,
                 agree: np.ndarray | None = None) -> np.ndarray:
@@ -355,9 +367,7 @@ def trinary_map(probability: np.ndarray, observed: np.ndarray | None = None,
     known = ~np.isnan(probability)
     seen = known if observed is None else known & observed
     completed = known & ~seen
-    free = probability >= free_threshold
-    if agree is not None:
-        free &= np.asarray(agree) != 0  # NaN (one sample) sets no condition
+    free = marked_free(probability, agree, free_threshold)
     levels[seen & (probability >= 0.5)] = FREE_LEVEL
     levels[seen & (probability < 0.5)] = OCCUPIED_LEVEL
     levels[completed & free] = FREE_LEVEL
@@ -573,4 +583,4 @@ def fuse(task: FuseTask) -> int:
     return 0
 
 
-__all__ = ["FuseTask", "default_method", "fuse", "list_frames", "trinary_map"]
+__all__ = ["FuseTask", "default_method", "fuse", "list_frames", "marked_free", "trinary_map"]

@@ -55,6 +55,7 @@ from flatlands.evaluation.trajectory_tables import means_table
 from flatlands.files import atomic_write_json, atomic_write_text
 from flatlands.grid import CELL_SIZE_M
 from flatlands.report.results import TRAJECTORY_STUDY_FILE
+from flatlands.workflows.fuse import marked_free
 
 ROBOT_RADIUS_M = 0.25
 """The robot's free space is the floor eroded by this."""
@@ -191,17 +192,6 @@ def corridor(grid: Any, poses: list[Any], radius_m: float) -> np.ndarray:
         if 0 <= row < grid.shape[0] and 0 <= col < grid.shape[1]:
             centres[row, col] = False
     return ndimage.distance_transform_edt(centres) * CELL_SIZE_M <= radius_m
-
-
-def marked_free(probability: np.ndarray, agree: np.ndarray | None = None,
-                free_threshold: float = FREE_THRESHOLD) -> np.ndarray:
-    """bool ``(H, W)``: the completed cells ``fuse``'s map marks free, P >= ``free_threshold``
-    (NaN, never completed: not) unless ``agree`` is 0 there (one of the K samples said
-    non-floor; NaN sets no condition)."""
-    marked = np.nan_to_num(probability, nan=0.0) >= free_threshold
-    if agree is not None:
-        marked &= np.asarray(agree) != 0
-    return marked
 
 
 def free_space_scores(probability: np.ndarray, observed: np.ndarray, floor: np.ndarray,
