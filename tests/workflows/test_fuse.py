@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -184,6 +185,57 @@ def test_frames_that_are_not_a_folder_or_a_bag_stop_with_the_rule(sequence, caps
                  "--quiet"]) == 2
     assert f"{sequence / name}: {rule}" in capsys.readouterr().err
     assert not (sequence / "out").exists()
+
+
+def test_a_run_that_fuses_no_frame_names_each_reason_and_writes_nothing(sequence, capsys):
+    depth = sequence / "depth-bad-pose-only"
+    depth.mkdir()
+    (sequence / "depth" / "002.png").rename(depth / "002.png")  # the camera below the floor
+    argv = ["fuse", str(sequence / "rgb"), "--trajectory", str(sequence / "trajectory.log"),
+            "--depth-scale", "1000", "--intrinsics", str(FOCAL), str(FOCAL), str(WIDTH / 2),
+            str(HEIGHT / 2), "--method", "all_floor", "--out", str(sequence / "out"),
+            "--quiet"]
+    assert main([*argv, "--depth", str(depth)]) == 2
+    error = capsys.readouterr().err
+    assert "no frame could be fused: 3 missing depth (first 000.png: missing depth); " in error
+    assert "1 rejected floor fit (first 002.png: rejected floor fit: no floor plane below" in error
+    assert not (sequence / "out").exists()
+    # nothing was left behind, so the mended command runs without --overwrite
+    (depth / "002.png").rename(sequence / "depth" / "002.png")
+    assert main([*argv, "--depth", str(sequence / "depth")]) == 0
+
+
+def test_tum_frames_take_their_own_depth_else_the_nearest_within_20_ms(sequence):
+    from scipy.spatial.transform import Rotation
+
+    rgb, depth = sequence / "tum-rgb", sequence / "tum-depth"
+    rgb.mkdir()
+    depth.mkdir()
+    poses = [camera_to_world(0.0, 0.0, 0.0), camera_to_world(-1.0, 1.5, math.radians(-30)),
+             camera_to_world(0.0, 1.0, 0.0)]
+    # image time, depth file time: its own stem, 12 ms later, 30 ms later (too far)
+    times = [(100.0, 100.0), (101.0, 101.012), (102.0, 102.030)]
+    lines = []
+    for index, ((image_time, depth_time), pose) in enumerate(zip(times, poses, strict=True)):
+        (sequence / "rgb" / f"{index:03d}.png").replace(rgb / f"{image_time:.6f}.png")
+        Image.fromarray(np.round(render(pose) * 1000).astype(np.uint16)).save(
+            depth / f"{depth_time:.6f}.png")
+        quaternion = Rotation.from_matrix(pose[:3, :3]).as_quat()  # x, y, z, w
+        lines.append(" ".join(f"{value:.9f}" for value in (image_time, *pose[:3, 3],
+                                                              *quaternion)))
+    (sequence / "groundtruth.txt").write_text("\n".join(lines) + "\n")
+    out = sequence / "fused-tum"
+    assert main(["fuse", str(rgb), "--depth", str(depth), "--trajectory",
+                 str(sequence / "groundtruth.txt"), "--depth-scale", "1000", "--intrinsics",
+                 str(FOCAL), str(FOCAL), str(WIDTH / 2), str(HEIGHT / 2), "--method",
+                 "all_floor", "--out", str(out), "--quiet"]) == 0
+    records = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
+    assert [Path(record["depth"]).name if record["depth"] else None for record in records] \
+        == ["100.000000.png", "101.012000.png", None]
+    assert [record["status"] for record in records] == ["fused", "fused", "skipped"]
+    assert records[1]["x_m"] == pytest.approx(-1.0, abs=0.02)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["skipped"] == {"missing depth": 1}
 
 
 def test_a_bag_fuses_like_its_files_and_its_map_bag_matches_the_map(sequence, tmp_path,

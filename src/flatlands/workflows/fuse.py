@@ -184,13 +184,15 @@ def list_frames(task: FuseTask) -> list[Frame]:
     depths: list[Path | None] = [None] * len(images)
     if depth_dir is not None:
         depths = [match_depth(image, depth_dir) for image in images]
-        if timed and not any(depths):  # TUM: depth files carry their own timestamps
+        if timed and not all(depths):  # TUM: depth files carry their own timestamps
             candidates = sorted((path for path in depth_dir.iterdir()
                                  if path.suffix.lower() in (".png", ".npy")
                                  and _stamp(path) is not None), key=_stamp)
             times = [_stamp(path) for path in candidates]
-            depths = [None if index is None else candidates[index]
-                      for index in (nearest_within(times, stamp) for stamp in stamps)]
+            for position, stamp in enumerate(stamps):
+                index = None if depths[position] else nearest_within(times, stamp)
+                if index is not None:
+                    depths[position] = candidates[index]
     if poses[0].timestamp is not None:
         if not timed:
             raise FlatLandsDataError(task.trajectory, "a TUM trajectory needs images named by "
@@ -505,7 +507,6 @@ def fuse(task: FuseTask) -> int:
         complete_task = replace(complete_task, depth=str(task.frames),
                                 intrinsics=frames[0].intrinsics)
     context, model_loading = build_context(complete_task)
-    out.mkdir(parents=True, exist_ok=True)
     fusion = Fusion(context)
     records: list[dict[str, Any]] = []
     skipped: dict[str, int] = {}
@@ -541,9 +542,14 @@ def fuse(task: FuseTask) -> int:
             record.update(status="skipped", reason=reason)
         records.append(record)
         lines.append(json.dumps(record))
-    if accepted == 0:
-        atomic_write_text(out / "frames.jsonl", "\n".join(lines) + "\n")
-        raise FlatLandsDataError(task.frames, f"no frame could be fused ({skipped})")
+    if accepted == 0:  # nothing is written: say why, with the first frame of each reason
+        first: dict[str, str] = {}
+        for record in records:
+            first.setdefault(record["reason"].split(":")[0],
+                             f"{Path(record['image']).name}: {record['reason']}")
+        raise FlatLandsDataError(task.frames, "no frame could be fused: " + "; ".join(
+            f"{count} {key} (first {first[key]})" for key, count in skipped.items()))
+    out.mkdir(parents=True, exist_ok=True)
     if accepted % task.every != 0:  # the last accepted frame is always completed
         last = next(record for record in reversed(records) if record["status"] == "fused")
         last.update(fusion.complete(observation_seed(task.seed, last["stem"])))
