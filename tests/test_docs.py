@@ -156,3 +156,27 @@ def test_stated_default_is_the_parsers(document: str, line: int, option: str,
     assert owners, f"{document}:{line}: no subcommand has {option}"
     defaults = {str(parser._option_string_actions[option].default) for parser in owners}
     assert value in defaults, f"{document}:{line}: {option} default {value}, parser {defaults}"
+
+
+SHIPPED_BENCHMARKS = [i for i in ALL_INVOCATIONS if i.subcommand == "benchmark"
+                      and i.in_code_block and "--checkpoints" not in i.options
+                      and "NAME" not in i.text]
+"""Documented benchmark commands that rely on the shipped models alone."""
+
+
+def test_a_shipped_benchmark_example_is_documented() -> None:
+    assert SHIPPED_BENCHMARKS
+
+
+@pytest.mark.parametrize("invocation", SHIPPED_BENCHMARKS, ids=str)
+def test_a_shipped_benchmark_example_finds_a_model_for_every_method(
+        invocation: Invocation) -> None:
+    """What ``flatlands benchmark`` checks before it runs: every listed method has a model
+    for the command's conditioning (the README's example once named models that ship only
+    for the open conditioning, under the paper conditioning's default)."""
+    from flatlands.workflows.benchmark import BenchmarkConfig, plan_methods
+
+    args = build_parser().parse_args(["benchmark", *invocation.text.split()])
+    planned = plan_methods(BenchmarkConfig(data=args.data, methods=tuple(args.methods),
+                                           conditioning=args.conditioning))
+    assert len(planned) == len(args.methods)

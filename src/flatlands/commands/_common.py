@@ -108,7 +108,7 @@ def add_method_arguments(parser: argparse.ArgumentParser, required: bool,
     suffix = " (several values: one evaluation each and OUT/sweep.md)" if sweep else ""
     parser.add_argument("--steps", type=POSITIVE_INT, default=None, metavar="N", **many,
                         help="sampler steps of diffusion / flow_matching / fm_xattn / fm_residual "
-                        "(default: 50, 50, 25, 5)" + suffix)
+                        "/ fm_residual_distilled (default: 50, 50, 25, 5, 2)" + suffix)
     parser.add_argument("--guidance", type=NON_NEGATIVE_REAL, default=None, metavar="S", **many,
                         help="classifier-free guidance scale s (default: 2; fm_residual: 0)"
                         + suffix)

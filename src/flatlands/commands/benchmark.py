@@ -48,7 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="sweep these guidance scales for every sampler (e.g. 0.5 1 2 3 5)")
     parser.add_argument("--steps", type=POSITIVE_INT, default=None, metavar="N",
                         help="sampler steps of diffusion / flow_matching / fm_xattn / fm_residual "
-                        "(default: each method's own: 50, 50, 25, 5)")
+                        "/ fm_residual_distilled (default: each method's own: 50, 50, 25, 5, "
+                        "2)")
     parser.add_argument("--multi-solution", type=COUNT, default=0, metavar="N",
                         help="build N multi-solution cases and score every method (default: 0)")
     parser.add_argument("--multi-solution-size", type=POSITIVE_INT, default=5, metavar="J",

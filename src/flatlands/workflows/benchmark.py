@@ -1,8 +1,9 @@
 """``flatlands benchmark``: evaluate every listed method, optionally sweep the samplers'
 guidance and run the multi-solution study, then build the report. Every stage resumes.
 
-``OUT/`` receives ``benchmark.json`` (the plan), ``evaluate/<method>/`` (one ``flatlands
-evaluate`` output per method), ``sweeps/<method>/`` (guidance sweeps), ``multi_solution/``
+``OUT/`` receives ``benchmark.json`` (the plan), ``evaluate/<folder>/`` (one ``flatlands
+evaluate`` output per method, :attr:`PlannedMethod.folder_name`), ``sweeps/<folder>/``
+(guidance sweeps), ``multi_solution/``
 and ``report/``. A rerun with the same command skips finished work: evaluations resume batch
 by batch, sweeps value by value, the study method by method.
 """
