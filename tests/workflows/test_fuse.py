@@ -283,6 +283,10 @@ def test_a_bag_fuses_like_its_files_and_its_map_bag_matches_the_map(sequence, tm
     meta = yaml.safe_load((out / "map.yaml").read_text())
     assert (last.info.origin.position.x, last.info.origin.position.y) == pytest.approx(
         tuple(meta["origin"][:2]))
+    # the same run again into the same folder without --map-bag leaves no stale bag
+    assert main(["fuse", str(bag), "--method", "all_floor", "--every", "1", "--overwrite",
+                 "--out", str(out), "--quiet"]) == 0
+    assert (out / "map.pgm").is_file() and not (out / "map.bag").exists()
 
 
 def test_the_fused_map_rule_keeps_unsure_completions_unknown():

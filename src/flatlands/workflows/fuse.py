@@ -558,12 +558,11 @@ def fuse(task: FuseTask) -> int:
     seconds = time.perf_counter() - started
     atomic_write_text(out / "frames.jsonl", "\n".join(lines) + "\n")
     counts = write_fused(out, fusion, task.free_threshold, task.occupied_threshold)
+    (out / "map.bag").unlink(missing_ok=True)  # an --overwrite run keeps no stale bag
     if task.map_bag:
         from flatlands.fusion.bag import write_occupancy_bag
 
-        target = out / "map.bag"
-        target.unlink(missing_ok=True)
-        write_occupancy_bag(target, snapshots, CELL_SIZE_M)
+        write_occupancy_bag(out / "map.bag", snapshots, CELL_SIZE_M)
     summary = {"frames": str(task.frames), "depth": task.depth,
                "trajectory": str(task.trajectory), "method": complete_task.method,
                "checkpoint": complete_task.checkpoint, "samples": complete_task.samples,
