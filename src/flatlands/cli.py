@@ -30,14 +30,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _refusal(error: OSError) -> str:
+    """The rule behind an ``OSError`` on a user's path, in words."""
+    if isinstance(error, FileExistsError):
+        return "exists and is not a folder (give an output folder)"
+    if isinstance(error, NotADirectoryError):
+        return "a part of this path is a file, not a folder"
+    return str(error.strerror or error)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point. Returns the exit status (0 ok, 2 bad input)."""
+    """Entry point. Returns the exit status (0 ok, 2 bad input or a file the system refused,
+    130 interrupted)."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except FlatLandsDataError as error:
         print(f"flatlands {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except OSError as error:  # a path the system refused: one line naming it
+        if error.filename is None:
+            raise
+        print(f"flatlands {args.command}: error: {error.filename}: {_refusal(error)}",
+              file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"flatlands {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

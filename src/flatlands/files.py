@@ -174,6 +174,33 @@ def commit_folder(staging: Path, target: Path) -> Path:
     return target
 
 
+def check_replaceable(target: str | Path, marker: str, what: str,
+                      overwrite: bool = True) -> None:
+    """Refuse to (re)place the output folder ``target`` where that would lose a user's
+    files: the current folder or one holding it, a path that is a file, an existing folder
+    without ``overwrite``, or a non-empty folder that holds no ``marker`` (the file every
+    ``what`` output has, e.g. ``summary.json``).
+
+    Raises:
+        FlatLandsDataError: naming ``target`` and the rule.
+    """
+    target = Path(target)
+    here = Path.cwd().resolve()
+    if str(target) in ("", ".") or target.resolve() in (here, *here.parents):
+        raise FlatLandsDataError(target, "is the current folder or holds it; give a new "
+                                 "output folder")
+    if not target.exists():
+        return
+    if not target.is_dir():
+        raise FlatLandsDataError(target, "exists and is not a folder")
+    if not overwrite:
+        raise FlatLandsDataError(target, "output folder already exists (use --overwrite to "
+                                 "replace it)")
+    if any(target.iterdir()) and not (target / marker).is_file():
+        raise FlatLandsDataError(target, f"holds files that are not a {what} output (no "
+                                 f"{marker}); not replacing it")
+
+
 @contextmanager
 def folder_writer(target: str | Path) -> Iterator[Path]:
     """Context manager: yields an empty staging folder beside ``target``; on a normal exit

@@ -303,3 +303,91 @@ def test_a_damaged_state_file_in_out_exits_2_naming_it(state, tmp_path, tiny_rel
     status, printed = _run(argv)
     assert status == 2 and "Traceback" not in printed, printed
     assert damaged.name in printed and "not readable JSON" in printed, printed
+
+
+# --------------------------------------------------------------------------- bad outputs
+
+OUTPUT_COMMANDS = {  # DATA and OUT are filled in
+    **{name: [word.replace("{data}", "DATA").replace("{out}", "OUT")
+              for word in build(Path("{data}"), Path("{out}"))]
+       for name, build in DATA_COMMANDS.items() if name not in ("validate", "pack", "train")},
+    "compare": ["evaluate", "--compare", "EVALUATION", "--out", "OUT"],
+    "report": ["report", "EVALUATION", "--out", "OUT"],
+    "build": ["build", "--from", "procedural", "--scenes", "1", "--out", "OUT", "--quiet"],
+    "benchmark": ["benchmark", "--data", "DATA", "--methods", "all_floor", "--out", "OUT",
+                  "--quiet"],
+    "demo": ["demo", "--method", "all_floor", "--out", "OUT"],
+}
+
+
+@pytest.fixture(scope="module")
+def evaluation(tmp_path_factory, tiny_release) -> Path:
+    out = tmp_path_factory.mktemp("evaluation") / "all_floor"
+    assert _run(["evaluate", "--data", str(tiny_release), "--method", "all_floor", "--out",
+                 str(out), "--quiet"])[0] == 0
+    return out
+
+
+@pytest.mark.parametrize("under", [False, True], ids=["a file", "under a file"])
+@pytest.mark.parametrize("command", sorted(OUTPUT_COMMANDS))
+def test_an_output_path_that_is_a_file_exits_2_and_keeps_the_file(
+        command, under, tmp_path, tiny_release, evaluation) -> None:
+    file = tmp_path / "notes.txt"
+    file.write_text("mine\n")
+    out = file / "sub" if under else file
+    values = {"DATA": str(tiny_release), "OUT": str(out), "EVALUATION": str(evaluation)}
+    status, printed = _run([values.get(word, word) for word in OUTPUT_COMMANDS[command]])
+    assert status == 2 and "Traceback" not in printed, printed
+    assert "notes.txt" in printed and ("not a folder" in printed or "is a file" in printed)
+    assert file.read_text() == "mine\n"
+
+
+@pytest.mark.parametrize("command", ["demo", "report"])
+def test_a_folder_of_other_files_is_not_replaced(command, tmp_path, evaluation) -> None:
+    """``--overwrite`` (and report's replacing) takes an earlier output of the command only:
+    a folder of a user's own files, or the current folder, is refused and left as it was."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("chapter 1\n")
+    argv = {"demo": ["demo", "--method", "all_floor", "--overwrite", "--out"],
+            "report": ["report", str(evaluation), "--out"]}[command]
+    status, printed = _run([*argv, str(mine)])
+    assert status == 2 and "Traceback" not in printed
+    assert f"{mine}: holds files that are not a flatlands {command} output" in printed
+    assert [path.name for path in mine.iterdir()] == ["thesis.tex"]
+    status, printed = _run([*argv, str(mine / "..")])
+    assert status == 2 and "not a flatlands" in printed
+    # an earlier output of the command itself is replaced
+    assert _run([*argv, str(tmp_path / "fresh")])[0] == 0
+    assert _run([*argv, str(tmp_path / "fresh")])[0] == 0
+
+
+def test_the_current_folder_is_never_an_output_to_replace(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "keep.txt").write_text("x")
+    for out in (".", str(tmp_path), ".."):
+        status, printed = _run(["demo", "--method", "all_floor", "--overwrite", "--out", out])
+        assert status == 2 and "is the current folder or holds it" in printed, printed
+    assert (tmp_path / "keep.txt").read_text() == "x"
+
+
+def test_an_interrupted_command_says_so_in_one_line(monkeypatch) -> None:
+    from flatlands.commands import methods
+
+    def interrupted(args) -> int:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(methods, "run", interrupted)
+    status, printed = _run(["methods"])
+    assert status == 130 and printed == "flatlands methods: interrupted\n"
+
+
+@pytest.mark.parametrize("value, rule", [("bogus", "must be a torch device"),
+                                         ("cuda:99", "cuda:99")])
+@pytest.mark.parametrize("command", ["complete", "fuse"])
+def test_a_device_this_machine_lacks_exits_2_before_anything_loads(command, value, rule,
+                                                                   tmp_path) -> None:
+    status, printed = _run([command, str(tmp_path / "x"), "--device", value, "--out",
+                            str(tmp_path / "o")])
+    assert status == 2 and "argument --device" in printed and rule in printed, printed
+    assert list(tmp_path.iterdir()) == []

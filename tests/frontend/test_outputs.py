@@ -192,13 +192,20 @@ def test_existing_output_is_refused_unless_overwrite(tmp_path, frame):
     completion = completion_from_samples(frame.observed_floor[None])
     out = tmp_path / "out"
     out.mkdir()
+    (out / "summary.json").write_text("{}")  # an earlier output
     (out / "old.txt").write_text("old")
     with pytest.raises(FlatLandsDataError, match="already exists"):
         write_outputs(out, frame, completion, None, {})
-    assert [path.name for path in out.iterdir()] == ["old.txt"]
+    assert sorted(path.name for path in out.iterdir()) == ["old.txt", "summary.json"]
     write_outputs(out, frame, completion, None, {}, overwrite=True)
-    assert not (out / "old.txt").exists() and (out / "summary.json").is_file()
+    assert not (out / "old.txt").exists() and (out / "summary.json").stat().st_size > 2
     assert [path.name for path in tmp_path.iterdir()] == ["out"]
+    # a folder that is no earlier output is not replaced, even with overwrite
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("mine")
+    with pytest.raises(FlatLandsDataError, match="not a flatlands complete output"):
+        write_outputs(tmp_path / "mine", frame, completion, None, {}, overwrite=True)
+    assert [path.name for path in (tmp_path / "mine").iterdir()] == ["notes.txt"]
 
 
 def test_an_error_while_writing_leaves_nothing(tmp_path, frame, monkeypatch):

@@ -28,16 +28,21 @@ class NumberRule:
         bad_values: values outside the rule, for the test that feeds every option them.
     """
 
-    def __init__(self, kind: type, minimum: float | None = None, strict: bool = False) -> None:
-        self.kind, self.minimum, self.strict = kind, minimum, strict
+    def __init__(self, kind: type, minimum: float | None = None, strict: bool = False,
+                 maximum: int | None = None) -> None:
+        self.kind, self.minimum, self.strict, self.maximum = kind, minimum, strict, maximum
         noun = "an integer" if kind is int else "a number"
         relation = ">" if strict else ">="
         self.rule = noun if minimum is None else f"{noun} {relation} {minimum:g}"
+        if maximum is not None:
+            self.rule += f" and <= {maximum}"
         self.__name__ = self.rule  # argparse names the type in some messages
         below = [] if minimum is None else [f"{minimum - 1:g}"]
         if minimum is not None and (strict or (minimum > 0 and kind is int)):
             below.append("0" if kind is int else f"{minimum:g}")
-        self.bad_values: tuple[str, ...] = (*below, "ten", "1.5" if kind is int else "nan")
+        above = [] if maximum is None else [str(maximum + 1)]
+        self.bad_values: tuple[str, ...] = (*below, *above, "ten",
+                                            "1.5" if kind is int else "nan")
 
     def __call__(self, text: str) -> int | float:
         try:
@@ -46,7 +51,8 @@ class NumberRule:
             raise argparse.ArgumentTypeError(f"must be {self.rule}, got {text!r}") from None
         low = self.minimum is not None and (value <= self.minimum if self.strict
                                             else value < self.minimum)
-        if not math.isfinite(value) or low:
+        high = self.maximum is not None and value > self.maximum
+        if not math.isfinite(value) or low or high:
             raise argparse.ArgumentTypeError(f"must be {self.rule}, got {text!r}")
         return value
 
@@ -57,8 +63,9 @@ POSITIVE_INT = NumberRule(int, 1)
 COUNT = NumberRule(int, 0)
 """Counts where 0 means none or never (``--limit``, ``--workers``, ``--gallery``, ...)."""
 
-SEED = NumberRule(int, 0)
-"""Seeds (NumPy's ``SeedSequence`` takes non-negative integers)."""
+SEED = NumberRule(int, 0, maximum=2**63 - 1)
+"""Seeds: non-negative (NumPy's ``SeedSequence``) and within a signed 64-bit integer
+(``torch.manual_seed``)."""
 
 NON_NEGATIVE_REAL = NumberRule(float, 0)
 """Finite reals >= 0 (guidance scales)."""
@@ -68,6 +75,30 @@ POSITIVE_REAL = NumberRule(float, 0, strict=True)
 
 REAL = NumberRule(float)
 """Any finite real (intrinsics, whose own rules the front end checks)."""
+
+
+def device(text: str) -> str:
+    """An ``argparse`` type for ``--device``: a torch device this machine has (``cpu``,
+    ``cuda``, ``cuda:1``, ``mps``); a bad name or a missing device ends in argparse's usage
+    message and exit 2, before any model loads."""
+    import torch
+
+    try:
+        parsed = torch.device(text)
+    except RuntimeError:
+        raise argparse.ArgumentTypeError(f"must be a torch device (cpu, cuda, cuda:1, mps), "
+                                         f"got {text!r}") from None
+    if parsed.type == "cuda":
+        if not torch.cuda.is_available():
+            raise argparse.ArgumentTypeError(f"{text!r}: this torch sees no CUDA device")
+        if parsed.index is not None and parsed.index >= torch.cuda.device_count():
+            raise argparse.ArgumentTypeError(f"{text!r}: this machine has "
+                                             f"{torch.cuda.device_count()} CUDA devices")
+    elif parsed.type == "mps" and not torch.backends.mps.is_available():
+        raise argparse.ArgumentTypeError(f"{text!r}: this torch sees no MPS device")
+    elif parsed.type not in ("cpu", "cuda", "mps"):
+        raise argparse.ArgumentTypeError(f"{text!r}: only cpu, cuda and mps are supported")
+    return text
 
 
 def add_data_arguments(parser: argparse.ArgumentParser) -> None:

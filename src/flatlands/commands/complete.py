@@ -12,6 +12,7 @@ from flatlands.commands._common import (
     REAL,
     add_method_arguments,
     add_outlier_argument,
+    device,
 )
 from flatlands.frontend.image_ops import DEFAULT_DEPTH_MODEL, DEFAULT_SEG_MODEL
 from flatlands.workflows.complete import CompleteTask, complete
@@ -67,7 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         metavar="P", help="completion.pgm: a completed cell is occupied up to "
                         "this floor probability; between the two it is unknown (default: 0.2)")
     add_outlier_argument(parser)
-    parser.add_argument("--device", default=None,
+    parser.add_argument("--device", type=device, default=None,
                         help="cpu, cuda, cuda:1 for the models (default: CUDA if available)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace existing output folders")

@@ -13,6 +13,7 @@ from flatlands.commands._common import (
     REAL,
     add_method_arguments,
     add_outlier_argument,
+    device,
 )
 from flatlands.fusion.bag import DEFAULT_TOPICS
 from flatlands.workflows.fuse import DEFAULT_EVERY, FuseTask, fuse
@@ -85,7 +86,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "floor probability, unknown between (default: 0.2)")
     parser.add_argument("--out", required=True, metavar="OUT", help="output folder")
     add_outlier_argument(parser)
-    parser.add_argument("--device", default=None,
+    parser.add_argument("--device", type=device, default=None,
                         help="cpu, cuda, cuda:1 for the models (default: CUDA if available)")
     parser.add_argument("--overwrite", action="store_true", help="replace OUT")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -20,7 +20,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("results", nargs="+", metavar="RESULTS",
                         help="evaluate outputs, sweeps, studies, or folders holding them")
-    parser.add_argument("--out", required=True, help="report folder REPORT (replaced)")
+    parser.add_argument("--out", required=True,
+                        help="report folder REPORT (an earlier report there is replaced; a "
+                        "folder holding other files is refused)")
     parser.add_argument("--data", default=None,
                         help="data set of the figures' maps, when the one in run.json moved")
     parser.add_argument("--title", default=ReportConfig.title, help="page title")

@@ -33,8 +33,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from flatlands.errors import FlatLandsDataError
-from flatlands.files import folder_writer
+from flatlands.files import check_replaceable, folder_writer
 from flatlands.frontend.pipeline import FrameObservation
 from flatlands.frontend.rosmap_writer import (
     DEFAULT_FREE_THRESHOLD,
@@ -164,14 +163,6 @@ def render_overlay(path: Path, rgb: np.ndarray | None, frame: FrameObservation,
     figure.savefig(path, format="png")
 
 
-def _check_out(out: Path, overwrite: bool) -> None:
-    if out.exists() and not overwrite:
-        raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
-                                      "replace it)")
-    if out.exists() and not out.is_dir():
-        raise FlatLandsDataError(out, "output path exists and is not a folder")
-
-
 def write_outputs(
     out: str | Path,
     frame: FrameObservation,
@@ -198,10 +189,11 @@ def write_outputs(
         The summary as written.
 
     Raises:
-        FlatLandsDataError: ``out`` exists and ``overwrite`` is False, or is not a folder.
+        FlatLandsDataError: ``out`` exists and ``overwrite`` is False, is not a folder, or
+            holds files but no ``summary.json`` (:func:`flatlands.files.check_replaceable`).
     """
     out = Path(out)
-    _check_out(out, overwrite)
+    check_replaceable(out, "summary.json", "flatlands complete", overwrite)
     with folder_writer(out) as staging:
         start = time.perf_counter()
         _binary_png(frame.observed_floor).save(staging / "observed_floor.png")
@@ -229,5 +221,6 @@ def write_outputs(
         summary["files"] = sorted([path.name for path in staging.iterdir()] + ["summary.json"])
         (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n",
                                               encoding="utf-8")
-        _check_out(out, overwrite)  # another writer may have created it meanwhile
+        # another writer may have created it meanwhile
+        check_replaceable(out, "summary.json", "flatlands complete", overwrite)
     return summary

@@ -24,7 +24,13 @@ from flatlands.evaluation.multi_solution import load_case, load_samples, load_st
 from flatlands.evaluation.sweep import render_sweep
 from flatlands.evaluation.tables import observation_counts, table_sections
 from flatlands.evaluation.trajectory_tables import means_table
-from flatlands.files import atomic_write_json, atomic_write_text, folder_writer, nan_to_none
+from flatlands.files import (
+    atomic_write_json,
+    atomic_write_text,
+    check_replaceable,
+    folder_writer,
+    nan_to_none,
+)
 from flatlands.io.data import open_observations
 from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.observation import Observation
@@ -322,12 +328,14 @@ def to_html(markdown_text: str, root: Path, title: str) -> str:
 def build_report(inputs: Sequence[str | Path], out: str | Path,
                  config: ReportConfig | None = None) -> dict[str, Any]:
     """Build the report of ``inputs`` (evaluate outputs, sweeps, studies, or folders holding
-    them) into ``out`` (replaced as a whole at the end).
+    them) into ``out`` (replaced as a whole at the end; a folder holding anything but an
+    earlier report is refused, :func:`flatlands.files.check_replaceable`).
 
     Returns:
         the manifest written to ``OUT/report.json``.
     """
     config = config or ReportConfig()
+    check_replaceable(out, JSON_FILE, "flatlands report")
     found = discover(list(inputs))
     if not (found.evaluations or found.sweeps or found.studies or found.trajectories):
         raise FlatLandsDataError(", ".join(map(str, inputs)), "nothing to report")

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from flatlands.errors import FlatLandsDataError
-from flatlands.files import atomic_write_json
+from flatlands.files import atomic_write_json, check_replaceable
 
 IMAGE_SUFFIXES: tuple[str, ...] = (".jpg", ".jpeg", ".png")
 """Images batch mode picks up (case-insensitive)."""
@@ -334,9 +334,7 @@ def _run_single(task: CompleteTask, image: Path) -> int:
         if not depth_path.is_file():
             raise FlatLandsDataError(depth_path, "depth file not found")
     out = Path(task.out)
-    if out.exists() and not task.overwrite:
-        raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
-                                      "replace it)")
+    check_replaceable(out, "summary.json", "flatlands complete", task.overwrite)
     context, model_loading = build_context(task)
     try:
         summary = _process(context, image, depth_path, out, task.seed)
@@ -382,11 +380,11 @@ def _run_batch(task: CompleteTask, folder: Path) -> int:
 
     frames = _batch_frames(task, folder)
     out = Path(task.out)
+    if out.exists() and not out.is_dir():
+        raise FlatLandsDataError(out, "exists and is not a folder")
     if out.exists() and not task.overwrite:
         raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
                                       "write into it)")
-    if out.exists() and not out.is_dir():
-        raise FlatLandsDataError(out, "output path exists and is not a folder")
     context, model_loading = build_context(task)
     out.mkdir(parents=True, exist_ok=True)
     records: list[dict[str, Any]] = []

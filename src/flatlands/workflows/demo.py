@@ -22,7 +22,7 @@ from PIL import Image, ImageDraw
 from flatlands import metrics
 from flatlands.build.runner import BuildConfig
 from flatlands.errors import FlatLandsDataError
-from flatlands.files import atomic_write
+from flatlands.files import atomic_write, check_replaceable
 from flatlands.grid import GRID_SIZE
 from flatlands.observation import Observation
 from flatlands.synthesis.config import SynthesisConfig
@@ -152,9 +152,7 @@ def run_demo(task: DemoTask) -> dict[str, Any]:
     from flatlands.workflows.complete import CompleteTask, resolve_method
 
     out = Path(task.out)
-    if out.exists() and not task.overwrite:
-        raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
-                                      "replace it)")
+    check_replaceable(out, "summary.json", "flatlands demo", task.overwrite)
     resolved = resolve_method(CompleteTask(image="", out=task.out, method=task.method,
                                            checkpoint=task.checkpoint, samples=task.samples))
     try:
