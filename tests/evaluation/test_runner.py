@@ -164,6 +164,14 @@ def test_limit_split_and_compare(release, tmp_path, capsys):
     assert text.strip() == capsys.readouterr().out.strip()
     fidelity = [line for line in text.splitlines() if line.startswith("| all_floor | 1 |")]
     assert fidelity, "all_floor row missing"
+    # 4 test observations against every one of both splits: the table says so
+    assert (f"> Rows scored on other observations than all_floor ({floor}): uniform_random "
+            f"({noise}). Their means are not directly comparable.") in text
+    same = tmp_path / "floor_again"
+    assert _run("evaluate", "--data", str(release), "--method", "all_obstacle", "--limit", "4",
+                "--out", str(same)) == 0
+    assert main(["evaluate", "--compare", str(floor), str(same)]) == 0
+    assert "not directly comparable" not in capsys.readouterr().out
     combined = json.loads((tmp_path / "cmp" / "summary.json").read_text())
     assert [s["method"] for s in combined] == ["all_floor", "uniform_random"]
     # K-sensitivity of the K = 4 method is non-decreasing in k.

@@ -17,6 +17,7 @@ with other settings is not refused; an earlier run's files are never removed.
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 import sys
@@ -327,14 +328,32 @@ def _score(observations: Any, indices: Sequence[int], source: SampleSource, out:
     return summary
 
 
+def _scored_ids(out: str | Path) -> frozenset[str]:
+    """The ``obs_id`` column of ``OUT/per_observation.csv`` (empty when there is none)."""
+    path = Path(out) / CSV_FILE
+    if not path.is_file():
+        return frozenset()
+    with path.open(newline="", encoding="utf-8") as stream:
+        return frozenset(row.get("obs_id") or "" for row in csv.DictReader(stream))
+
+
 def compare(outputs: Sequence[str | Path], out: str | Path | None = None) -> str:
     """One comparison document (rows = methods) from several ``evaluate`` outputs.
 
     Writes ``OUT/tables.md`` and ``OUT/summary.json`` (a list) when ``out`` is given and
-    returns the Markdown.
+    returns the Markdown; a note under its title names the outputs scored on other
+    observations than the first (their means are not directly comparable).
     """
     summaries = [load_summary(path) for path in outputs]
     text = render_tables(summaries)
+    differing = [f"{summary['method']} ({path})" for path, summary in zip(outputs, summaries,
+                                                                          strict=True)
+                 if _scored_ids(path) != _scored_ids(outputs[0])]
+    if differing:
+        title, rest = text.split("\n", 1)
+        text = (f"{title}\n\n> Rows scored on other observations than "
+                f"{summaries[0]['method']} ({outputs[0]}): {', '.join(differing)}. Their means "
+                f"are not directly comparable.\n{rest}")
     if out is not None:
         out = Path(out)
         atomic_write_text(out / TABLES_FILE, text)
