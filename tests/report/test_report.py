@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -201,6 +202,22 @@ def test_benchmark_refuses_a_learned_method_without_checkpoint(report_release, t
     assert main(["benchmark", "--data", str(report_release), "--methods", "unet", "--out",
                  str(tmp_path / "b"), "--quiet"]) == 2
     assert not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize("argv, rule", [
+    (["--methods", "all_floor=runs/x"], "all_floor=runs/x: method 'all_floor' takes no "
+                                        "checkpoint"),
+    (["--methods", "unet="], "expected NAME or NAME=CHECKPOINT"),
+    (["--methods", "all_floor", "--multi-solution", "1", "--multi-solution-size", "1"],
+     "argument --multi-solution-size: must be an integer >= 2"),
+])
+def test_benchmark_refuses_a_bad_method_or_size_before_writing(argv, rule, report_release,
+                                                               tmp_path, capsys):
+    out = tmp_path / "b"
+    with pytest.raises(SystemExit) if "--multi-solution-size" in argv else nullcontext():
+        assert main(["benchmark", "--data", str(report_release), *argv, "--out", str(out),
+                     "--quiet"]) == 2
+    assert rule in capsys.readouterr().err and not out.exists()
 
 
 def test_runs_found_in_a_folder_come_in_the_papers_row_order(evaluations, tmp_path):

@@ -60,6 +60,10 @@ class NumberRule:
 POSITIVE_INT = NumberRule(int, 1)
 """Counts that must be at least 1 (``--batch-size``, ``--samples``, ``--every``, ...)."""
 
+AT_LEAST_TWO = NumberRule(int, 2)
+"""Counts of things compared with each other (observations per multi-solution case, the
+candidate pool)."""
+
 COUNT = NumberRule(int, 0)
 """Counts where 0 means none or never (``--limit``, ``--workers``, ``--gallery``, ...)."""
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from flatlands.commands._common import (
+    AT_LEAST_TWO,
     COUNT,
     NON_NEGATIVE_REAL,
     POSITIVE_INT,
@@ -52,7 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "2)")
     parser.add_argument("--multi-solution", type=COUNT, default=0, metavar="N",
                         help="build N multi-solution cases and score every method (default: 0)")
-    parser.add_argument("--multi-solution-size", type=POSITIVE_INT, default=5, metavar="J",
+    parser.add_argument("--multi-solution-size", type=AT_LEAST_TWO, default=5, metavar="J",
                         help="observations per multi-solution case (default: 5)")
     parser.add_argument("--across-scenes", action="store_true",
                         help="multi-solution cases from similar views of different scenes "

@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from flatlands.commands._common import POSITIVE_INT, POSITIVE_REAL, SEED, split_value
+from flatlands.commands._common import (
+    AT_LEAST_TWO,
+    POSITIVE_INT,
+    POSITIVE_REAL,
+    SEED,
+    split_value,
+)
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.multi_solution import (
     ACROSS_MAX_UNOBSERVED,
@@ -47,7 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "default: choose groups automatically")
     parser.add_argument("--groups", type=POSITIVE_INT, default=1,
                         help="automatic choice: number of cases (default: 1)")
-    parser.add_argument("--size", type=POSITIVE_INT, default=DEFAULT_SIZE,
+    parser.add_argument("--size", type=AT_LEAST_TWO, default=DEFAULT_SIZE,
                         help=f"automatic choice: observations per case (default: {DEFAULT_SIZE})")
     parser.add_argument("--across-scenes", action="store_true",
                         help="automatic choice: group structurally similar rooms of distinct "
@@ -56,7 +62,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="automatic choice: largest |U|/|V| of a case, in (0, 1] "
                         f"(default: {ACROSS_MAX_UNOBSERVED} with --across-scenes, else no "
                         "limit)")
-    parser.add_argument("--pool", type=POSITIVE_INT, default=DEFAULT_POOL, metavar="N",
+    parser.add_argument("--pool", type=AT_LEAST_TWO, default=DEFAULT_POOL, metavar="N",
                         help="--across-scenes: candidates, the first N observations "
                         f"(default: {DEFAULT_POOL})")
     parser.add_argument("--methods", nargs="+", required=True, metavar="NAME[=CHECKPOINT]",
@@ -120,8 +126,6 @@ def automatic_groups(data: Observations, args: argparse.Namespace) -> list[tuple
 
 def run(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
-    if args.samples < 1 or args.groups < 1 or args.size < 2 or args.pool < 2:
-        parser.error("--samples and --groups must be >= 1, --size and --pool >= 2")
     if args.max_unobserved is not None and not 0.0 < args.max_unobserved <= 1.0:
         parser.error("--max-unobserved must be in (0, 1]")
     methods = build_methods(args.methods, args.samples, args.seed)

@@ -115,6 +115,8 @@ def plan_methods(config: BenchmarkConfig) -> list[PlannedMethod]:
         if cls is None:
             raise FlatLandsDataError(spec.name, f"unknown method; known: {', '.join(classes)}")
         checkpoint = spec.checkpoint
+        if not cls.needs_checkpoint and checkpoint is not None:
+            raise FlatLandsDataError(text, f"method {spec.name!r} takes no checkpoint")
         if cls.needs_checkpoint and checkpoint is None:
             if config.checkpoints is not None:
                 checkpoint = str(Path(config.checkpoints) / spec.name)

@@ -99,8 +99,8 @@ class MethodSpec:
     @classmethod
     def parse(cls, text: str) -> MethodSpec:
         """``"nn_propagation"`` or ``"unet=runs/unet"`` -> :class:`MethodSpec`."""
-        name, _, checkpoint = text.partition("=")
-        if not name:
+        name, equals, checkpoint = text.partition("=")
+        if not name or (equals and not checkpoint):
             raise ValueError(f"method {text!r}: expected NAME or NAME=CHECKPOINT")
         return cls(name, checkpoint or None)
 
