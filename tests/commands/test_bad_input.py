@@ -391,3 +391,19 @@ def test_a_device_this_machine_lacks_exits_2_before_anything_loads(command, valu
                             str(tmp_path / "o")])
     assert status == 2 and "argument --device" in printed and rule in printed, printed
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("row, rule", [("b9,test", "row of b9 has fewer cells than the header"),
+                                       (None, "row of b0 has more cells than the header")])
+def test_a_damaged_row_of_an_evaluation_is_named(row, rule, tmp_path, evaluation) -> None:
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    for path in evaluation.iterdir():
+        if path.is_file():
+            (damaged / path.name).write_bytes(path.read_bytes())
+    csv_path = damaged / "per_observation.csv"
+    lines = csv_path.read_text().splitlines()
+    lines = [*lines, row] if row is not None else [lines[0], lines[1] + ",7", *lines[2:]]
+    csv_path.write_text("\n".join(lines) + "\n")
+    status, printed = _run(["report", str(damaged), "--out", str(tmp_path / "r")])
+    assert status == 2 and printed.strip().endswith(f"{csv_path}: {rule}"), printed

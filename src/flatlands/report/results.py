@@ -108,6 +108,10 @@ def _float(value: str) -> float:
 
 def parse_record(row: dict[str, str], where: Path) -> dict[str, Any]:
     """One CSV row -> a record with the types ``score_batch`` gives."""
+    short = [column for column, value in row.items() if value is None]
+    if short or None in row:  # csv.DictReader: None for a short row's cells, or extra ones
+        raise FlatLandsDataError(where, f"row of {row.get('obs_id', '?')} has "
+                                 f"{'fewer' if short else 'more'} cells than the header")
     try:
         record: dict[str, Any] = {}
         for column in ATTRIBUTE_COLUMNS:
