@@ -39,6 +39,13 @@ def _refusal(error: OSError) -> str:
     return str(error.strerror or error)
 
 
+def _out_of_memory(command: str, error: BaseException) -> int:
+    first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+    print(f"flatlands {command}: error: out of memory ({first}); lower -K or --batch-size",
+          file=sys.stderr)
+    return 2
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point. Returns the exit status (0 ok, 2 bad input or a file the system refused,
     130 interrupted)."""
@@ -54,6 +61,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"flatlands {args.command}: error: {error.filename}: {_refusal(error)}",
               file=sys.stderr)
         return 2
+    except MemoryError as error:  # numpy's allocation error; torch's CPU one is below
+        return _out_of_memory(args.command, error)
+    except RuntimeError as error:
+        if type(error).__name__ != "OutOfMemoryError" and "can't allocate memory" not in str(
+                error):
+            raise
+        return _out_of_memory(args.command, error)
     except KeyboardInterrupt:
         print(f"flatlands {args.command}: interrupted", file=sys.stderr)
         return 130

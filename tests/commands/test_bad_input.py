@@ -382,6 +382,32 @@ def test_an_interrupted_command_says_so_in_one_line(monkeypatch) -> None:
     assert status == 130 and printed == "flatlands methods: interrupted\n"
 
 
+@pytest.mark.parametrize("error", [MemoryError("Unable to allocate 48.8 GiB for an array"),
+                                   RuntimeError("[enforce fail at alloc_cpu.cpp:117] "
+                                                "DefaultCPUAllocator: can't allocate memory")])
+def test_running_out_of_memory_says_so_in_one_line(error, monkeypatch) -> None:
+    from flatlands.commands import methods
+
+    def too_big(args) -> int:
+        raise error
+
+    monkeypatch.setattr(methods, "run", too_big)
+    status, printed = _run(["methods"])
+    assert status == 2 and printed.startswith("flatlands methods: error: out of memory (")
+    assert str(error).split(":")[0] in printed and printed.count("\n") == 1
+
+
+def test_another_runtime_error_is_not_hidden(monkeypatch) -> None:
+    from flatlands.commands import methods
+
+    def broken(args) -> int:
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(methods, "run", broken)
+    with pytest.raises(RuntimeError, match="a bug"):
+        _run(["methods"])
+
+
 @pytest.mark.parametrize("value, rule", [("bogus", "must be a torch device"),
                                          ("cuda:99", "cuda:99")])
 @pytest.mark.parametrize("command", ["complete", "fuse"])
