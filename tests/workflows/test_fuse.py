@@ -205,6 +205,21 @@ def test_a_run_that_fuses_no_frame_names_each_reason_and_writes_nothing(sequence
     assert main([*argv, "--depth", str(sequence / "depth")]) == 0
 
 
+def test_a_frame_whose_file_cannot_be_read_is_skipped_and_counted(sequence):
+    depth = sequence / "depth" / "001.png"
+    depth.write_bytes(depth.read_bytes()[:200])  # truncated
+    out = sequence / "fused"
+    assert main(["fuse", str(sequence / "rgb"), "--depth", str(sequence / "depth"),
+                 "--trajectory", str(sequence / "trajectory.log"), "--depth-scale", "1000",
+                 "--intrinsics", str(FOCAL), str(FOCAL), str(WIDTH / 2), str(HEIGHT / 2),
+                 "--method", "all_floor", "--out", str(out), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames_fused"] == 1
+    assert summary["skipped"] == {"unreadable frame": 1, "bad pose": 1, "missing depth": 1}
+    records = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
+    assert records[1]["reason"].startswith(f"unreadable frame: {depth}: ")
+
+
 def test_tum_frames_take_their_own_depth_else_the_nearest_within_20_ms(sequence):
     from scipy.spatial.transform import Rotation
 

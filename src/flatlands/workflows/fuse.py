@@ -272,7 +272,8 @@ class Fusion:
 
     def add(self, frame: Frame) -> dict[str, Any]:
         """Observe one frame and fuse it; returns its record facts. Raises
-        :class:`~flatlands.frontend.validity.FrontEndError` (skipped frames)."""
+        :class:`~flatlands.frontend.validity.FrontEndError` (skipped frames: a file that
+        cannot be read, a bad pose, a rejected floor fit)."""
         from flatlands.frontend.geometry import Plane, align_to_floor
         from flatlands.frontend.pipeline import observe_frame
         from flatlands.frontend.validity import FrontEndError
@@ -286,7 +287,10 @@ class Fusion:
             height, width = rgb.shape[:2]
             intrinsics = Intrinsics(*frame.intrinsics, width=width, height=height)
         else:
-            rgb, depth, intrinsics = load_frame(self.context, frame.image, frame.depth)
+            try:
+                rgb, depth, intrinsics = load_frame(self.context, frame.image, frame.depth)
+            except FlatLandsDataError as error:  # one bad file skips its frame, not the run
+                raise FrontEndError(f"unreadable frame: {error}") from error
         options = dict(floor=self.context.floor, depth_model=self.context.depth_model,
                        segmenter=self.context.segmenter, config=self.context.config)
         if self.world_to_floor is None:  # the first frame's floor is the map's
@@ -534,10 +538,11 @@ def fuse(task: FuseTask) -> int:
                     record.update(fusion.complete(observation_seed(task.seed, frame.stem)))
                     snapshots.append(_snapshot(fusion, frame, position))
             except FrontEndError as error:
-                reason = (error.reason if error.reason.startswith("bad pose")
+                reason = (error.reason if error.reason.startswith(("bad pose", "unreadable"))
                           else f"rejected floor fit: {error.reason}")
         if reason is not None:
-            key = reason.split(":")[0]  # no pose, missing depth, bad pose, rejected floor fit
+            key = reason.split(":")[0]  # no pose, missing depth, unreadable frame, bad pose,
+            # rejected floor fit
             skipped[key] = skipped.get(key, 0) + 1
             record.update(status="skipped", reason=reason)
         records.append(record)
