@@ -17,8 +17,7 @@ def test_model_overrides_parse_json_values_else_strings():
 
 
 def test_unknown_model_field_is_a_usage_error(tmp_path, capsys):
-    with pytest.raises(SystemExit) as info:
-        main(["train", "--method", "unet", "--data", str(tmp_path), "--model", "bogus=1",
-              "--out", str(tmp_path / "run")])
-    assert info.value.code == 2
-    assert "bogus" in capsys.readouterr().err
+    assert main(["train", "--method", "unet", "--data", str(tmp_path), "--model", "bogus=1",
+                 "--out", str(tmp_path / "run")]) == 2
+    assert "--model bogus=1: UNetConfig has no field 'bogus'" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import io
 import json
+from contextlib import redirect_stderr
 
 import numpy as np
 import pytest
@@ -148,9 +150,11 @@ def student_run(teacher, tmp_path_factory):
                "--device", "cpu", "--quiet", "--model", f"mean={json.dumps(TINY_UNET)}"]
     for field, value in TINY_DENOISER.items():
         command += ["--model", f"{field}={json.dumps(value)}"]
-    with pytest.warns(UserWarning, match="no val split"):
+    with redirect_stderr(io.StringIO()) as printed:
         assert main([*command, "--out", str(root / "run"),
                      "--model", f"teacher={teacher['teacher']}"]) == 0
+    assert "flatlands train: warning: " in printed.getvalue()
+    assert "no val split" in printed.getvalue()
     return {"data": data, "run": root / "run", "command": command, "root": root}
 
 

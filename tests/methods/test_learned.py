@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
+from contextlib import redirect_stderr
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,10 +145,12 @@ def test_train_then_evaluate_unet_from_the_command_line(tmp_path, capsys):
     data = tmp_path / "release"
     write_release(observations, data)
     run = tmp_path / "unet_run"  # no val split: no best/, evaluation loads last/
-    with pytest.warns(UserWarning, match="no val split"):
+    with redirect_stderr(io.StringIO()) as printed:
         assert main(["train", "--method", "unet", "--data", str(data), "--preset", "cpu",
                      "--out", str(run), "--steps", "4", "--batch-size", "2", "--resolution",
                      "32", "--workers", "0", "--device", "cpu", "--quiet"]) == 0
+    assert "flatlands train: warning: " in printed.getvalue()
+    assert "no val split" in printed.getvalue()
     assert '"method": "unet"' in capsys.readouterr().out
     assert json.loads((run / "last" / "config.json").read_text())["step"] == 4
     out = tmp_path / "evaluation"

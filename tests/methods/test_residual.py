@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import io
 import json
+from contextlib import redirect_stderr
 
 import numpy as np
 import pytest
@@ -162,8 +164,10 @@ def test_train_then_evaluate_from_the_command_line(folders, tmp_path, capsys):
                "\"depth\": 2, \"norm_groups\": 2}"]
     for field, value in TINY_DENOISER.items():
         command += ["--model", f"{field}={json.dumps(value)}"]
-    with pytest.warns(UserWarning, match="no val split"):
+    with redirect_stderr(io.StringIO()) as printed:
         assert main([*command, "--model", f"mean_model={folders['unet']}"]) == 0
+    assert "flatlands train: warning: " in printed.getvalue()
+    assert "no val split" in printed.getvalue()
     assert json.loads((run / "last" / "config.json").read_text())["step"] == 2
     out = tmp_path / "evaluation"
     assert main(["evaluate", "--data", str(data), "--method", "fm_residual", "--checkpoint",

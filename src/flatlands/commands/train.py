@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -14,11 +18,16 @@ from flatlands.commands._common import (
     POSITIVE_REAL,
     SEED,
     add_conditioning_argument,
+    device,
 )
+from flatlands.errors import FlatLandsDataError
 from flatlands.io.data import open_combined, parse_weighted
 from flatlands.methods.lama_ensemble import MEMBER_METHOD, MEMBER_SEEDS
+from flatlands.methods.registry import method_classes
+from flatlands.training import TrainingWarning
 from flatlands.training.config import TrainConfig
 from flatlands.training.loop import build_objective, train
+from flatlands.training.objective import Objective, get_objective, objective_names
 from flatlands.workflows.ensemble import ENSEMBLE_METHOD, train_ensemble
 from flatlands.zoo import default_model
 
@@ -77,7 +86,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="override a network or training-recipe field, e.g. "
                         "discriminator_lr_scale=0.1 "
                         "(value read as JSON, else as a string; repeatable)")
-    parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: auto)")
+    parser.add_argument("--device", type=device, default=None,
+                        help="cpu, cuda, cuda:1 (default: auto)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_conditioning_argument(parser, default=None)
     parser.set_defaults(func=run, _parser=parser)
@@ -104,6 +114,40 @@ def model_overrides(items: list[str]) -> dict[str, Any]:
         except json.JSONDecodeError:
             values[name] = text
     return values
+
+
+def check_method(method: str) -> None:
+    """Raise unless ``flatlands train`` can train ``method`` (a registered objective or
+    lama_ensemble).
+
+    Raises:
+        FlatLandsDataError: at ``--method NAME``, naming the methods train accepts.
+    """
+    accepted = (*objective_names(), ENSEMBLE_METHOD)
+    if method in accepted:
+        return
+    listed = f"train accepts {', '.join(accepted)}"
+    if method in method_classes():
+        raise FlatLandsDataError(f"--method {method}", f"{method} is not a learned method, so "
+                                 f"there is nothing to train ({listed})")
+    raise FlatLandsDataError(f"--method {method}", f"unknown method ({listed})")
+
+
+def check_model_items(objective_class: type[Objective], items: list[str]) -> None:
+    """Raise unless every ``--model NAME=VALUE`` names a field of the objective's configs
+    with a value of its type (the configs check the value's range when built).
+
+    Raises:
+        FlatLandsDataError: at the first bad ``--model NAME=VALUE``.
+    """
+    for item in items:
+        try:
+            ((name, value),) = model_overrides([item]).items()
+        except ValueError:
+            raise FlatLandsDataError(f"--model {item}", "not NAME=VALUE") from None
+        problem = objective_class.field_problem(name, value)
+        if problem is not None:
+            raise FlatLandsDataError(f"--model {item}", problem)
 
 
 def resolve_reference(value: str, conditioning: str, field: str = MEAN_MODEL_FIELD,
@@ -146,14 +190,38 @@ def _train_one(config: TrainConfig, args: argparse.Namespace, out: Path) -> dict
     return summary
 
 
+@contextmanager
+def _warnings_as_lines() -> Iterator[None]:
+    """A :class:`~flatlands.training.TrainingWarning` printed as one line on stderr
+    (``flatlands train: warning: ...``), without Python's source line; others as usual."""
+    show = warnings.showwarning
+
+    def show_line(message, category, filename, lineno, file=None, line=None) -> None:
+        if issubclass(category, TrainingWarning):
+            print(f"flatlands train: warning: {message}", file=sys.stderr, flush=True)
+        else:
+            show(message, category, filename, lineno, file, line)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show_line
+        yield
+
+
 def run(args: argparse.Namespace) -> int:
+    with _warnings_as_lines():
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
     overrides = _overrides(args)
+    check_method(args.method)
     ensemble = args.method == ENSEMBLE_METHOD
     if ensemble and "seed" in overrides:
         parser.error(f"{ENSEMBLE_METHOD} trains members with seeds "
                      f"{', '.join(map(str, MEMBER_SEEDS))}; drop --seed")
     method = MEMBER_METHOD if ensemble else args.method
+    check_model_items(get_objective(method), args.model)
     try:
         config = TrainConfig.preset(args.preset, method, **overrides)
         if args.model:

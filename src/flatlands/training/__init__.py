@@ -25,6 +25,11 @@ BUILTIN_OBJECTIVE_MODULES: tuple[str, ...] = (
 ``diffusion``, ``flow_matching``, ``fm_xattn``, ``fm_residual``, ``fm_residual_distilled``)."""
 
 
+class TrainingWarning(UserWarning):
+    """Something about a run its user should know (no val split, no gradient checkpointing
+    field, re-seeded RNG streams); ``flatlands train`` prints each as one line."""
+
+
 def load_builtin_objectives() -> None:
     """Import the built-in objective modules (registering their objectives)."""
     for module in BUILTIN_OBJECTIVE_MODULES:

@@ -18,6 +18,10 @@ from flatlands.observation import CONDITIONINGS
 GRADIENT_CHECKPOINTING_FIELDS: tuple[str, ...] = ("gradient_checkpointing", "grad_checkpointing")
 """Model-config field names through which :attr:`TrainConfig.grad_checkpointing` is passed."""
 
+MAX_SEED = 2**63 - 1
+"""The largest seed, as ``flatlands train --seed`` allows (torch rejects seeds from 2**64; the
+per-rank seeds the loop derives are 32-bit ``SeedSequence`` states, whatever the seed)."""
+
 
 
 
@@ -77,6 +81,8 @@ class TrainConfig:
         for name in ("batch_size", "steps", "log_every", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed must be an integer in [0, 2**63 - 1], got {self.seed}")
         if self.val_every < 0 or self.num_workers < 0:
             raise ValueError("val_every and num_workers must be >= 0")
         if self.val_batches is not None and self.val_batches < 1:

@@ -21,6 +21,8 @@ import torch.distributed as dist
 from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 
+from flatlands.training import TrainingWarning
+
 
 @dataclass(frozen=True)
 class DistributedContext:
@@ -144,7 +146,8 @@ def wrap_modules(
                 nn.SyncBatchNorm.convert_sync_batchnorm(module)  # converts children in place
             elif context.is_main:
                 warnings.warn(f"{name}: BatchNorm statistics are per process on "
-                              f"{context.device.type} (SyncBatchNorm needs GPUs)", stacklevel=2)
+                              f"{context.device.type} (SyncBatchNorm needs GPUs)",
+                              TrainingWarning, stacklevel=2)
         if any(parameter.requires_grad for parameter in module.parameters()):
             wrapped[name] = DistributedDataParallel(
                 module, device_ids=device_ids, find_unused_parameters=find_unused_parameters,

@@ -21,7 +21,8 @@ import random
 import shutil
 import time
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,7 @@ import torch
 from torch import Tensor, nn
 from torch.optim import AdamW, Optimizer
 from torch.optim.lr_scheduler import LambdaLR
-from torch.utils.data import DataLoader, Sampler
+from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm import tqdm
 
 from flatlands.dataset import FlatLandsDataset
@@ -49,7 +50,7 @@ from flatlands.inference.model_folder import (
 )
 from flatlands.metrics import confusion_counts
 from flatlands.observation import model_unobserved
-from flatlands.training import distributed
+from flatlands.training import TrainingWarning, distributed
 from flatlands.training.checkpoint import load_training_state, save_model
 from flatlands.training.config import GRADIENT_CHECKPOINTING_FIELDS, TrainConfig
 from flatlands.training.objective import Objective, get_objective
@@ -108,18 +109,57 @@ class StepBatchSampler(Sampler[list[int]]):
             yield self.order.batch(step)[self.part]
 
 
+@dataclass(frozen=True)
+class BadItem:
+    """A :class:`~flatlands.errors.FlatLandsDataError` met while reading an item, carried to
+    the training process as data: torch re-raises a worker's exception as a RuntimeError
+    whose text is a traceback, losing the file and the rule."""
+
+    where: str
+    rule: str
+
+
+class ReportingDataset(Dataset):
+    """``dataset`` whose unreadable items come back as :class:`BadItem` (see
+    :func:`raise_bad_batches`), in DataLoader workers and in the training process alike."""
+
+    def __init__(self, dataset: FlatLandsDataset) -> None:
+        self.dataset = dataset
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, index: int) -> Any:
+        try:
+            return self.dataset[index]
+        except FlatLandsDataError as error:
+            return BadItem(error.where, error.rule)
+
+
+def raise_bad_batches(batches: Iterable[Any]) -> Iterator[Any]:
+    """``batches`` as they come, raising the FlatLandsDataError of a :class:`BadItem`."""
+    for batch in batches:
+        if isinstance(batch, BadItem):
+            raise FlatLandsDataError(batch.where, batch.rule)
+        yield batch
+
+
 class PooledBatch:
     """Collate FlatLandsDataset items (canonical bool ``(256, 256)`` maps) into a training
     batch at resolution ``256 / factor``: float32 ``(N, 1, r, r)`` maps of
     :data:`BATCH_MAPS` (inputs by :func:`pool_evidence`, targets by :func:`pool_targets`)
     and ``index``, int64 ``(N,)``. ``unobserved`` is what the model is told under the
     ``conditioning`` (:func:`~flatlands.observation.model_unobserved`); ``eval_mask`` stays
-    U & V. Runs in the DataLoader workers."""
+    U & V. Runs in the DataLoader workers; a batch with a :class:`BadItem` is that item."""
 
     def __init__(self, factor: int, conditioning: str = "paper") -> None:
         self.factor, self.conditioning = factor, conditioning
 
-    def __call__(self, items: Sequence[Mapping[str, Any]]) -> dict[str, Tensor]:
+    def __call__(self, items: Sequence[Mapping[str, Any] | BadItem]) -> dict[str, Tensor] | BadItem:
+        bad = next((item for item in items if isinstance(item, BadItem)), None)
+        if bad is not None:
+            return bad
+
         def stack(name: str) -> Tensor:
             # NumPy stacks small bool maps without torch's intra-op thread start-up cost
             return torch.from_numpy(np.stack([np.asarray(item[name]) for item in items]))[:, None]
@@ -223,7 +263,7 @@ def build_objective(config: TrainConfig) -> Objective:
         objective = objective_class.from_saved(flagged)
     elif config.grad_checkpointing:
         warnings.warn(f"{config.method}: the model config has no gradient checkpointing "
-                      f"field; training without it", stacklevel=2)
+                      f"field; training without it", TrainingWarning, stacklevel=2)
     return objective
 
 
@@ -407,7 +447,8 @@ def _train(
             set_rng_state(rng_states[context.rank], device)
         else:  # resumed on another world size: the weights continue, the noise streams restart
             warnings.warn(f"resuming a {len(rng_states)}-process run on {context.world_size} "
-                          f"processes: RNG streams are re-seeded", stacklevel=2)
+                          f"processes: RNG streams are re-seeded", TrainingWarning,
+                          stacklevel=2)
             seed_everything(_rank_seed(config.seed + start_step, context.rank))
     else:
         seed_everything(_rank_seed(config.seed, context.rank))
@@ -422,8 +463,8 @@ def _train(
     validation_on = main and config.val_every > 0
     val_set = open_split(data, "val") if validation_on else None
     if val_set is not None and len(val_set) == 0:
-        warnings.warn(f"{data}: no val split; training without validation (no best/)",
-                      stacklevel=2)
+        warnings.warn(f"{data}: no val split: training without validation, so {best} is not "
+                      f"written (the run's model is {last})", TrainingWarning, stacklevel=2)
         val_set, validation_on = None, False
 
     collate = PooledBatch(config.factor, config.conditioning)
@@ -433,7 +474,8 @@ def _train(
     }
     order = GlobalBatchOrder(len(train_set), config.batch_size, config.seed)
     loader = DataLoader(
-        train_set, batch_sampler=StepBatchSampler(order, start_step, config.steps, part),
+        ReportingDataset(train_set),
+        batch_sampler=StepBatchSampler(order, start_step, config.steps, part),
         # its own generator: making the iterator must not draw from the global torch RNG
         generator=torch.Generator().manual_seed(config.seed), **loader_options,
     )
@@ -445,8 +487,9 @@ def _train(
                    for i in range(0, len(indices), config.batch_size)]
         if config.val_batches is not None:
             batches = batches[:config.val_batches]
-        return iter(DataLoader(val_set, batch_sampler=batches,
-                               generator=torch.Generator().manual_seed(0), **loader_options))
+        return raise_bad_batches(DataLoader(
+            ReportingDataset(val_set), batch_sampler=batches,
+            generator=torch.Generator().manual_seed(0), **loader_options))
 
     def save(folder: Path, step: int, with_state: bool) -> None:
         extra = {"step": step, "val_micro_iou": val_score, "best_step": best_step,
@@ -475,7 +518,8 @@ def _train(
     started = time.perf_counter()
     window_start, window_steps = started, 0
     try:
-        for step, batch in zip(range(start_step, config.steps), loader, strict=False):
+        for step, batch in zip(range(start_step, config.steps), raise_bad_batches(loader),
+                               strict=False):
             batch = {name: batch[name].to(device, non_blocking=True) for name in BATCH_MAPS}
             scalars = objective.training_step(wrapped, optimizers, batch, step)
             if "loss" not in scalars:

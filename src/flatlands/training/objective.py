@@ -20,6 +20,10 @@ dropout, weight averaging), which only training reads. The saved ``model`` objec
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import types
+import typing
 from abc import abstractmethod
 from collections.abc import Mapping
 from typing import Any, ClassVar
@@ -33,6 +37,7 @@ from flatlands.inference.family import (
     ModelFamily,
     model_config_from_dict,
     model_config_to_dict,
+    model_field_names,
     register_family,
     split_model_fields,
 )
@@ -99,19 +104,44 @@ class Objective(ModelFamily):
         lacks take their defaults (folders saved before a field existed).
 
         Raises:
-            ValueError: a field of neither config, or a value a config rejects.
+            ValueError: a field of neither config, a value of another type than its field's
+                (:meth:`field_problem`), or a value a config rejects.
         """
+        for name, value in values.items():
+            problem = cls.field_problem(name, value)
+            if problem is not None:
+                raise ValueError(problem)
         model, rest = split_model_fields(cls.config_class, values)
-        recipe_values, unknown = ({}, rest) if cls.recipe_class is None else \
-            split_model_fields(cls.recipe_class, rest)
-        if unknown:
-            owners = " nor ".join(item.__name__ for item in (cls.config_class, cls.recipe_class)
-                                  if item is not None)
-            raise ValueError(f"{'neither ' if cls.recipe_class else ''}{owners} has fields "
-                             f"{sorted(unknown)}")
+        recipe_values = {} if cls.recipe_class is None else rest
         recipe = None if cls.recipe_class is None else \
             model_config_from_dict(cls.recipe_class, recipe_values)
         return cls(model_config_from_dict(cls.config_class, model), recipe)
+
+    @classmethod
+    def field_types(cls) -> dict[str, Any]:
+        """The fields of the flat saved ``model`` object (the model config's, then the
+        recipe's) with their annotations (``Any`` where a config does not say)."""
+        owners = (cls.config_class,) if cls.recipe_class is None else \
+            (cls.config_class, cls.recipe_class)
+        return {name: annotation for owner in owners
+                for name, annotation in _saved_field_types(owner).items()}
+
+    @classmethod
+    def field_problem(cls, name: str, value: Any) -> str | None:
+        """Why ``value`` (as read from JSON) cannot be the ``model`` field ``name``: a field of
+        neither config, or a value of another type than the field's; None when it can be
+        (the configs' own checks of its range still apply)."""
+        owners = " nor ".join(item.__name__ for item in (cls.config_class, cls.recipe_class)
+                              if item is not None)
+        known = cls.field_types()
+        if name not in known:
+            verb = f"neither {owners} has a field" if cls.recipe_class else f"{owners} has no field"
+            return f"{verb} {name!r} (fields: {', '.join(sorted(known))})"
+        if _fits(value, known[name]):
+            return None
+        shown = json.dumps(value, default=repr)
+        return (f"{name} must be {_describe(known[name])}, got "
+                f"{'the string ' if isinstance(value, str) else ''}{shown}")
 
 
     def optimizer_modules(self) -> dict[str, list[str]]:
@@ -150,6 +180,71 @@ def _flat(model_config: Any, recipe: Any) -> dict[str, Any]:
     return values
 
 
+def _saved_field_types(config_class: type) -> dict[str, Any]:
+    """The saved fields of ``config_class`` (:func:`model_field_names`) with their annotations;
+    a field holding a config saved flat (a diffusion config's network) gives its own fields."""
+    names = model_field_names(config_class)
+    found: dict[str, Any] = {}
+    if dataclasses.is_dataclass(config_class):
+        try:
+            hints = typing.get_type_hints(config_class)
+        except (NameError, TypeError):  # an annotation this module cannot resolve
+            hints = {}
+        for item in dataclasses.fields(config_class):
+            annotation = hints.get(item.name, Any)
+            if item.name in names:
+                found[item.name] = annotation
+            elif isinstance(annotation, type) and dataclasses.is_dataclass(annotation):
+                found.update(_saved_field_types(annotation))
+    return {name: found.get(name, Any) for name in sorted(names)}
+
+
+_PLURALS: dict[Any, str] = {int: "integers", float: "numbers", str: "strings", bool: "booleans"}
+
+
+def _fits(value: Any, annotation: Any) -> bool:
+    """Whether a JSON ``value`` can be given for a field annotated ``annotation`` (types the
+    check does not know pass: the config's own checks decide)."""
+    origin, arguments = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType):
+        return any(_fits(value, argument) for argument in arguments)
+    if annotation is type(None):
+        return value is None
+    if annotation is bool:
+        return isinstance(value, bool)
+    if annotation in (int, float):  # JSON 1 is an int; a float field takes it too
+        kinds = (int,) if annotation is int else (int, float)
+        return isinstance(value, kinds) and not isinstance(value, bool)
+    if annotation is str:
+        return isinstance(value, str)
+    if annotation is tuple or origin is tuple:
+        if not isinstance(value, list | tuple):
+            return False
+        if len(arguments) == 2 and arguments[1] is Ellipsis:
+            return all(_fits(item, arguments[0]) for item in value)
+        return not arguments or (len(arguments) == len(value) and
+                                 all(map(_fits, value, arguments)))
+    if isinstance(annotation, type) and dataclasses.is_dataclass(annotation):
+        return isinstance(value, dict | annotation)
+    return True
+
+
+def _describe(annotation: Any) -> str:
+    """What :func:`_fits` accepts for ``annotation``, in words (``an integer``)."""
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return " or ".join(_describe(argument) for argument in typing.get_args(annotation))
+    if annotation is tuple or typing.get_origin(annotation) is tuple:
+        arguments = typing.get_args(annotation)
+        if len(arguments) == 2 and arguments[1] is Ellipsis and arguments[0] in _PLURALS:
+            return f"a list of {_PLURALS[arguments[0]]}"
+        return "a list"
+    if isinstance(annotation, type) and dataclasses.is_dataclass(annotation):
+        return f"an object of {annotation.__name__} fields"
+    words = {type(None): "null", bool: "true or false", int: "an integer", float: "a number",
+             str: "a string"}
+    return words.get(annotation, str(annotation))
+
+
 def register_objective(cls: type[Objective]) -> type[Objective]:
     """Class decorator: register ``cls`` under ``cls.name``."""
     name = getattr(cls, "name", "")
@@ -163,6 +258,14 @@ def register_objective(cls: type[Objective]) -> type[Objective]:
     _OBJECTIVES[name] = cls
     register_family(cls)
     return cls
+
+
+def objective_names() -> tuple[str, ...]:
+    """The names of the registered objectives (built-in objective modules imported first)."""
+    from flatlands.training import load_builtin_objectives
+
+    load_builtin_objectives()
+    return tuple(_OBJECTIVES)
 
 
 def get_objective(name: str) -> type[Objective]:
