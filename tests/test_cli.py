@@ -54,3 +54,11 @@ def test_every_subcommand_has_help(name, capsys):
         cli.main([name, "--help"])
     assert info.value.code == 0
     assert f"usage: flatlands {name}" in capsys.readouterr().out
+
+
+def test_an_unknown_option_gets_the_subcommands_usage(capsys):
+    with pytest.raises(SystemExit) as info:
+        cli.main(["evaluate", "--data", "d", "--method", "all_floor", "--out", "o", "--bogus"])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and err.startswith("usage: flatlands evaluate ")
+    assert err.rstrip().endswith("flatlands evaluate: error: unrecognized arguments: --bogus")

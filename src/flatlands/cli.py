@@ -27,6 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in SUBCOMMANDS:
         importlib.import_module(f"flatlands.commands.{name}").register(subparsers)
+    for subparser in subparsers.choices.values():  # main's usage errors name the subcommand
+        subparser.set_defaults(_parser=subparser)
     return parser
 
 
@@ -49,7 +51,9 @@ def _out_of_memory(command: str, error: BaseException) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point. Returns the exit status (0 ok, 2 bad input or a file the system refused,
     130 interrupted)."""
-    args = build_parser().parse_args(argv)
+    args, unknown = build_parser().parse_known_args(argv)
+    if unknown:  # the subcommand's usage, not the top-level one
+        args._parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     try:
         return int(args.func(args) or 0)
     except FlatLandsDataError as error:
