@@ -157,6 +157,22 @@ def test_existing_out_is_refused_and_overwrite_replaces(tmp_path, capsys):
     assert (out / "summary.json").is_file()
 
 
+@pytest.mark.parametrize("factor, warned", [(1.0, False), (0.25, True), (2.5, True)])
+def test_an_implausible_camera_height_is_warned_of_and_the_map_still_written(
+        tmp_path, capsys, factor, warned):
+    """Depth in the wrong units scales the fitted camera height (1.25 m here) by the same
+    factor: a quarter (a TUM scale of 5000 on millimetres) or 2.5 times is warned of."""
+    image, depth_path, _ = save_frame(tmp_path / "in", depth=DEPTH * factor)
+    out = tmp_path / "out"
+    assert main(command(image, depth_path, out, "--intrinsics", *INTRINSICS)) == 0
+    err = capsys.readouterr().err
+    height = json.loads((out / "summary.json").read_text())["camera_height_m"]
+    assert height == pytest.approx(HEIGHT_M * factor, rel=0.02)
+    assert (f"flatlands complete: warning: frame.png: the camera is {height:.2f} m above the "
+            "fitted floor" in err) == warned, err
+    assert ("check --depth-scale" in err) == warned
+
+
 # ------------------------------------------------------------------ bad input
 def wrong_size(folder: Path) -> Path:
     path = folder / "small.npy"
@@ -189,6 +205,10 @@ BAD_INPUTS = {
     "rejected frame": ("wall", ["--intrinsics", *INTRINSICS], ["frame rejected"]),
     "negative outlier ratio": ("depth", ["--intrinsics", *INTRINSICS, "--outlier-std-ratio",
                                          "-1"], ["--outlier-std-ratio", "must be a number > 0"]),
+    "segmentation model without segformer": ("depth", ["--intrinsics", *INTRINSICS,
+                                                       "--seg-model", "models/segformer"],
+                                             ["--seg-model", "only with --floor segformer",
+                                              "the floor here is geometric"]),
     "hub depth model offline": ("depth", ["--depth-model", "apple/DepthPro-hf-not-cached"],
                                 ["hub model apple/DepthPro-hf-not-cached",
                                  "huggingface-cli download"]),

@@ -31,6 +31,7 @@ from typing import Any
 
 from flatlands.errors import FlatLandsDataError
 from flatlands.files import atomic_write_json, check_replaceable
+from flatlands.grid import CAMERA_HEIGHT_M
 
 IMAGE_SUFFIXES: tuple[str, ...] = (".jpg", ".jpeg", ".png")
 """Images batch mode picks up (case-insensitive)."""
@@ -182,9 +183,13 @@ def _check_arguments(task: CompleteTask, floor: str) -> None:
                                              "(Depth Pro) to estimate it")
     if task.depth is not None and task.intrinsics is None and task.depth_model is None:
         raise FlatLandsDataError(task.depth, "a given depth map needs --intrinsics FX FY CX CY "
-                                             "(or --depth-model to estimate them)")
+                                             "(flatlands complete can also estimate them with "
+                                             "--depth-model)")
     if floor == "segformer" and task.seg_model is None:
         raise FlatLandsDataError(task.image, "--floor segformer needs --seg-model DIR")
+    if floor != "segformer" and task.seg_model is not None:
+        raise FlatLandsDataError("--seg-model", f"is used only with --floor segformer (the "
+                                 f"floor here is {floor})")
     from flatlands.frontend.image_ops import is_hub_id
 
     for option, folder in (("--depth-model", task.depth_model), ("--seg-model", task.seg_model)):
@@ -322,6 +327,22 @@ def _process(context: Context, image: Path, depth_path: Path | None, out: Path,
                          occupied_threshold=context.task.occupied_threshold)
 
 
+PLAUSIBLE_HEIGHT_M: tuple[float, float] = (0.5 * CAMERA_HEIGHT_M, 2.0 * CAMERA_HEIGHT_M)
+"""Camera heights (m) ``flatlands complete`` takes without a warning: within a factor 2 of
+the SPEC camera's; outside, a wrong ``--depth-scale`` or focal length is the likely cause."""
+
+
+def height_warning(camera_height_m: float) -> str | None:
+    """A warning when the fitted camera height (m) is implausible for the SPEC camera, else
+    None (the map is still written: a low robot camera is possible)."""
+    low, high = PLAUSIBLE_HEIGHT_M
+    if low <= camera_height_m <= high:
+        return None
+    return (f"the camera is {camera_height_m:.2f} m above the fitted floor, the SPEC camera "
+            f"{CAMERA_HEIGHT_M:g} m; if that is wrong, check --depth-scale (depth units per "
+            "metre) and --intrinsics")
+
+
 # ------------------------------------------------------------------ modes
 def _run_single(task: CompleteTask, image: Path) -> int:
     from flatlands.frontend.validity import FrontEndError
@@ -340,6 +361,9 @@ def _run_single(task: CompleteTask, image: Path) -> int:
         summary = _process(context, image, depth_path, out, task.seed)
     except FrontEndError as error:
         raise FlatLandsDataError(image, str(error)) from error
+    warning = height_warning(summary["camera_height_m"])
+    if warning is not None:
+        print(f"flatlands complete: warning: {image.name}: {warning}", file=sys.stderr)
     cells = summary["map_cells"]
     print(f"wrote {out}: {summary['observed_floor_cells']} observed floor cells, "
           f"{summary['unobserved_cells']} unobserved, K = {task.samples}; map "
@@ -408,6 +432,11 @@ def _run_batch(task: CompleteTask, folder: Path) -> int:
                                observation_seed(task.seed, image.stem))
             record["output"] = str(out / image.stem)
             record["timings"] = summary["timings"]
+            warning = height_warning(summary["camera_height_m"])
+            if warning is not None:
+                record["warning"] = warning
+                bar.write(f"flatlands complete: warning: {image.name}: {warning}",
+                          file=sys.stderr)
         except FrontEndError as error:
             record.update(status="rejected", reason=error.reason)
         except FlatLandsDataError as error:
