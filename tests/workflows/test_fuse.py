@@ -124,7 +124,8 @@ def test_two_views_fuse_where_the_world_puts_them(sequence, capsys):
     assert np.array_equal(alpha == 0, unknown)
     for name in ("variance.png", "trajectory.png"):
         assert (out / name).is_file()
-    assert "fused 2 of 4 frames" in capsys.readouterr().out
+    printed = capsys.readouterr()
+    assert "fused 2 of 4 frames" in printed.out and "warning" not in printed.err
     # the probabilities in ROS's own encodings, read back by the independent reader: one
     # view of floor is P = sigmoid(logit 0.8), of the box top sigmoid(-logit 0.8) or, seen
     # twice, sigmoid(-2 logit 0.8); All-Floor's completed cells P = 1
@@ -218,6 +219,17 @@ def test_a_frame_whose_file_cannot_be_read_is_skipped_and_counted(sequence):
     assert summary["skipped"] == {"unreadable frame": 1, "bad pose": 1, "missing depth": 1}
     records = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
     assert records[1]["reason"].startswith(f"unreadable frame: {depth}: ")
+
+
+def test_depth_in_the_wrong_units_is_warned_of(sequence, capsys):
+    """A depth scale 4 times too large puts the first camera 0.31 m above its floor."""
+    out = sequence / "fused"
+    assert main(["fuse", str(sequence / "rgb"), "--depth", str(sequence / "depth"),
+                 "--trajectory", str(sequence / "trajectory.log"), "--depth-scale", "4000",
+                 "--intrinsics", str(FOCAL), str(FOCAL), str(WIDTH / 2), str(HEIGHT / 2),
+                 "--method", "all_floor", "--out", str(out), "--quiet"]) == 0
+    assert ("flatlands fuse: warning: 000.png: the camera is 0.31 m above the fitted floor"
+            in capsys.readouterr().err)
 
 
 def test_tum_frames_take_their_own_depth_else_the_nearest_within_20_ms(sequence):

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -492,7 +493,7 @@ def fuse(task: FuseTask) -> int:
 
     from flatlands.frontend.validity import FrontEndError
     from flatlands.methods import observation_seed
-    from flatlands.workflows.complete import build_context
+    from flatlands.workflows.complete import build_context, height_warning
 
     if task.every < 1:
         raise FlatLandsDataError("--every", f"must be >= 1, got {task.every}")
@@ -555,6 +556,11 @@ def fuse(task: FuseTask) -> int:
         raise FlatLandsDataError(task.frames, "no frame could be fused: " + "; ".join(
             f"{count} {key} (first {first[key]})" for key, count in skipped.items()))
     out.mkdir(parents=True, exist_ok=True)
+    first_fused = next(record for record in records if record["status"] == "fused")
+    warning = height_warning(first_fused["camera_height_m"])
+    if warning is not None:  # the first frame's floor is the map's
+        print(f"flatlands fuse: warning: {Path(first_fused['image']).name}: {warning}",
+              file=sys.stderr)
     if accepted % task.every != 0:  # the last accepted frame is always completed
         last = next(record for record in reversed(records) if record["status"] == "fused")
         last.update(fusion.complete(observation_seed(task.seed, last["stem"])))
