@@ -249,3 +249,22 @@ def _rows_of(release: Path, out: Path, extra: list[str]) -> list[dict[str, str]]
     assert _run("evaluate", "--data", str(release), "--split", "all", "--method", "all_floor",
                 "--out", str(out), *extra) == 0
     return _rows(out)
+
+
+@pytest.mark.parametrize("trained, scored, noted", [("open", "paper", True),
+                                                    ("open", "open", False),
+                                                    (None, "open", False)])
+def test_a_model_scored_in_another_conditioning_than_its_training_is_noted(
+        trained, scored, noted, tmp_path, capsys):
+    from flatlands.training.checkpoint import save_model
+    from flatlands.training.config import TrainConfig
+    from flatlands.training.objectives.masked_bce import UNetObjective
+
+    objective = UNetObjective.from_saved(dict(base_channels=4, depth=2, norm_groups=2))
+    config = None if trained is None else TrainConfig(method="unet", conditioning=trained)
+    folder = save_model(tmp_path / "model", objective, objective.build_modules(),
+                        resolution=32, train_config=config)
+    method_source("unet", str(folder), 1, 0, conditioning=scored)
+    note = (f"note: {folder} was trained for the open conditioning and is scored in the paper "
+            "conditioning (--conditioning open matches its training)")
+    assert (note in capsys.readouterr().err) == noted

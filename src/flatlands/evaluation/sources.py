@@ -3,6 +3,7 @@ predictions folder. The evaluator treats both alike."""
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -180,5 +181,27 @@ def method_source(name: str, checkpoint: str | None, samples: int, seed: int,
     except KeyError as error:  # an unknown name: the message lists the registered ones
         raise FlatLandsDataError("--method", str(error.args[0] if error.args else error)
                                  ) from error
+    if checkpoint is not None:
+        trained = trained_conditioning(checkpoint)
+        if trained is not None and trained != conditioning:
+            print(f"note: {checkpoint} was trained for the {trained} conditioning and is scored "
+                  f"in the {conditioning} conditioning (--conditioning {trained} matches its "
+                  "training)", file=sys.stderr)
     return MethodSamples(method, samples, seed, checkpoint=checkpoint,
                          conditioning=conditioning)
+
+
+def trained_conditioning(checkpoint: str) -> str | None:
+    """The conditioning the model folder, run or shipped id ``checkpoint`` was trained for
+    (``config.json``'s ``train.conditioning``; ``paper`` for runs from before the option),
+    or None when its config does not say (a model assembled from others)."""
+    from flatlands.inference.model_folder import read_config
+    from flatlands.zoo import folder_or_shipped
+
+    try:
+        train = read_config(folder_or_shipped(checkpoint)).get("train")
+    except FlatLandsDataError:
+        return None
+    if not isinstance(train, dict):
+        return None
+    return str(train.get("conditioning", "paper"))
