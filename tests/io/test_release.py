@@ -530,3 +530,28 @@ def test_validate_command(release_dir, tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     with pytest.raises(FlatLandsDataError, match="no observation folders found"):
         _validate([str(tmp_path / "empty")])
+
+
+def test_validate_reads_a_packed_store_back(release_dir, tmp_path, capsys):
+    from flatlands.io.store import pack_release
+
+    out, _ = release_dir
+    store = tmp_path / "store"
+    pack_release(out, store)
+    capsys.readouterr()
+    assert _validate([str(store)]) == 0
+    printed = capsys.readouterr().out
+    assert "test     ScanNet++        1               1" in printed
+    assert "packed store of 4 observations: 4 valid, 0 invalid" in printed
+    shard = next(store.glob("train*.flst"))
+    data = bytearray(shard.read_bytes())
+    for offset in range(len(data) // 2, len(data) // 2 + 64):  # inside the one record
+        data[offset] ^= 0x5A
+    shard.write_bytes(bytes(data))
+    with pytest.raises(FlatLandsDataError, match=f"{shard.name}.*checksum"):
+        _validate([str(store)])
+    assert _validate([str(store), "--skip-invalid"]) == 2
+    assert "packed store of 4 observations: 3 valid, 1 invalid" in capsys.readouterr().out
+    (store / "manifest.json").unlink()
+    with pytest.raises(FlatLandsDataError, match="no manifest.json: a damaged packed store"):
+        _validate([str(store)])

@@ -1,14 +1,17 @@
-"""``flatlands validate``: read a FlatLands release (folder or zip) and check every file."""
+"""``flatlands validate``: read a FlatLands release (folder or zip) or a packed store and
+check every observation."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from collections import Counter
+from pathlib import Path
 
 from tqdm import tqdm
 
 from flatlands.errors import FlatLandsDataError
+from flatlands.io.data import open_observations
 from flatlands.io.release import (
     DEFAULT_OOD_SOURCES,
     Release,
@@ -16,19 +19,21 @@ from flatlands.io.release import (
     declared_ood,
     resolve_ood_sources,
 )
+from flatlands.io.store import MANIFEST_NAME
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "validate", help="check a FlatLands release folder or zip archive",
+        "validate", help="check a FlatLands release folder or zip archive, or a packed store",
         description=(
             "Read every observation of a FlatLands release (an unpacked folder in any "
             "nesting, or the released zip archive) and check its PNGs, metadata.json and "
-            "map invariants. Prints the observation counts per split and source. Exit "
+            "map invariants (a packed store: every observation read back, checksums and "
+            "invariants checked). Prints the observation counts per split and source. Exit "
             "status 0 when everything is valid, 2 otherwise."
         ),
     )
-    parser.add_argument("release", help="release folder or .zip archive")
+    parser.add_argument("release", help="release folder or .zip archive, or a packed store")
     parser.add_argument(
         "--skip-invalid", action="store_true",
         help="keep going past bad observations, list each one and count them "
@@ -49,7 +54,38 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _validate_store(args: argparse.Namespace) -> int:
+    """A packed store: every observation read back (its checksums and the map invariants
+    checked), counted per split and source."""
+    store = open_observations(args.release, ood_sources=args.ood_sources)
+    errors: list[FlatLandsDataError] = []
+    counts: Counter[tuple[str, str, bool]] = Counter()
+    progress = tqdm(range(len(store)), unit="obs", disable=args.quiet, file=sys.stderr)
+    for index in progress:
+        try:
+            observation = store[index]
+        except FlatLandsDataError as error:
+            if not args.skip_invalid:
+                raise
+            errors.append(error)
+            progress.write(f"invalid: {error}", file=sys.stderr)
+            continue
+        counts[(observation.split or "none", observation.source, observation.ood)] += 1
+    print(f"{'split':<8} {'source':<16} {'ood':<4} {'observations':>12}")
+    for (split, source, ood), count in sorted(counts.items()):
+        print(f"{split:<8} {source:<16} {int(ood):<4} {count:>12}")
+    print(f"packed store of {len(store)} observations: {sum(counts.values())} valid, "
+          f"{len(errors)} invalid")
+    return 2 if errors else 0
+
+
 def run(args: argparse.Namespace) -> int:
+    path = Path(args.release)
+    if path.is_dir() and (path / MANIFEST_NAME).is_file():
+        return _validate_store(args)
+    if path.is_dir() and any(path.glob("*.flst")):
+        raise FlatLandsDataError(path, f"holds packed shards (.flst) but no {MANIFEST_NAME}: "
+                                 "a damaged packed store (pack the release again)")
     errors: list[FlatLandsDataError] = []
     counts: Counter[tuple[str, str]] = Counter()
     declared: set[str] = set()
