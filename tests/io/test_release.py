@@ -553,5 +553,5 @@ def test_validate_reads_a_packed_store_back(release_dir, tmp_path, capsys):
     assert _validate([str(store), "--skip-invalid"]) == 2
     assert "packed store of 4 observations: 3 valid, 1 invalid" in capsys.readouterr().out
     (store / "manifest.json").unlink()
-    with pytest.raises(FlatLandsDataError, match="no manifest.json: a damaged packed store"):
+    with pytest.raises(FlatLandsDataError, match=r"no manifest\.json: a damaged packed store"):
         _validate([str(store)])
