@@ -433,3 +433,17 @@ def test_a_damaged_row_of_an_evaluation_is_named(row, rule, tmp_path, evaluation
     csv_path.write_text("\n".join(lines) + "\n")
     status, printed = _run(["report", str(damaged), "--out", str(tmp_path / "r")])
     assert status == 2 and printed.strip().endswith(f"{csv_path}: {rule}"), printed
+
+
+@pytest.mark.parametrize("argv, rule", [
+    (["build", "--from", "procedural", "scenes/", "--scenes", "1"],
+     "--from procedural generates its scenes and reads no PATH (got 'scenes/')"),
+    (["e2e", "--from", "procedural", "--scenes", "1", "--frames", "3"],
+     "--frames is for --trajectory"),
+    (["e2e", "--from", "procedural", "--scenes", "1", "--odometry-noise", "0.1", "1"],
+     "--odometry-noise is for --trajectory"),
+])
+def test_an_option_the_command_would_ignore_is_refused(argv, rule, tmp_path) -> None:
+    status, printed = _run([*argv, "--out", str(tmp_path / "out"), "--quiet"])
+    assert status == 2 and printed.rstrip().endswith(rule), printed
+    assert list(tmp_path.iterdir()) == []

@@ -67,6 +67,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.kind == "procedural" and args.path is not None:
+        args._parser.error(f"--from procedural generates its scenes and reads no PATH (got "
+                           f"{args.path!r})")
     options = {}
     if args.axis_transform is not None:
         options["axis_transform"] = args.axis_transform

@@ -9,6 +9,7 @@ from pathlib import Path
 from flatlands.build.plan import SOURCE_KINDS
 from flatlands.build.runner import BuildConfig
 from flatlands.commands._common import (
+    AT_LEAST_TWO,
     COUNT,
     NON_NEGATIVE_REAL,
     POSITIVE_INT,
@@ -79,14 +80,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        "and score the map as frames accumulate, with and without completion, "
                        "by path feasibility and by the final map's free precision / recall on "
                        "the cells never observed (flatlands.workflows.trajectory_study)")
-    study.add_argument("--frames", type=POSITIVE_INT, default=20,
+    study.add_argument("--frames", type=AT_LEAST_TWO, default=None,
                        help="frames per trajectory (default: 20)")
-    study.add_argument("--odometry-noise", type=NON_NEGATIVE_REAL, nargs=2, default=(0.0, 0.0),
+    study.add_argument("--odometry-noise", type=NON_NEGATIVE_REAL, nargs=2, default=None,
                        metavar=("M", "DEG"), help="random-walk drift of the believed pose "
                        "per step, metres and degrees (default: 0 0)")
-    study.add_argument("--profile", choices=("default", "real"), default="default",
+    study.add_argument("--profile", choices=("default", "real"), default=None,
                        help="procedural layout profile (default: default)")
-    study.add_argument("--goals", type=POSITIVE_INT, default=50,
+    study.add_argument("--goals", type=POSITIVE_INT, default=None,
                        help="path-feasibility goals per scene (default: 50)")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -130,9 +131,11 @@ def run_trajectories(args: argparse.Namespace) -> int:
         shown = spec.checkpoint or (checkpoint and Path(checkpoint).name)  # a shipped id
         label = f"{spec.name} ({shown})" if shown else spec.name
         methods.append((label, method, samples))
-    config = TrajectoryStudyConfig(scenes=args.scenes, frames=args.frames, seed=args.seed,
-                                   profile=args.profile, odometry_noise_m=args.odometry_noise[0],
-                                   odometry_noise_deg=args.odometry_noise[1], goals=args.goals)
+    noise = args.odometry_noise or (0.0, 0.0)
+    config = TrajectoryStudyConfig(scenes=args.scenes, frames=args.frames or 20, seed=args.seed,
+                                   profile=args.profile or "default",
+                                   odometry_noise_m=noise[0], odometry_noise_deg=noise[1],
+                                   goals=args.goals or 50)
     summary = run_trajectory_study(config, methods, args.out, progress=not args.quiet)
     for entry in summary["methods"]:
         means = entry["means"]
@@ -150,6 +153,9 @@ def run(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
     if args.trajectory:
         return run_trajectories(args)
+    for option in ("frames", "odometry_noise", "profile", "goals"):
+        if getattr(args, option) is not None:
+            parser.error(f"--{option.replace('_', '-')} is for --trajectory")
     if args.per_scene < 1 or args.samples < 1 or args.batch_size < 1:
         parser.error("--per-scene, --samples and --batch-size must be >= 1")
     options = {}
