@@ -72,6 +72,9 @@ def test_a_bad_log_record_is_named_with_its_line(tmp_path, text, line, rule):
 def test_a_missing_or_empty_file_is_refused(tmp_path):
     with pytest.raises(FlatLandsDataError, match="not found"):
         read_trajectory(tmp_path / "none.txt")
+    with pytest.raises(FlatLandsDataError, match="is a folder: --trajectory takes the "
+                                                 "trajectory file"):
+        read_trajectory(tmp_path)
     (tmp_path / "empty.txt").write_text("# nothing\n")
     with pytest.raises(FlatLandsDataError, match="no pose"):
         read_trajectory(tmp_path / "empty.txt")

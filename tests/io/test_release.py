@@ -329,6 +329,12 @@ def _break(folder: Path, kind: str) -> tuple[str, str]:
     if kind == "truncated_png":
         floor.write_bytes(floor.read_bytes()[:60])
         return "floor_map.png", "not a readable PNG"
+    if kind == "empty_png":
+        floor.write_bytes(b"")
+        return "floor_map.png", "not a readable PNG (the file is empty)"
+    if kind == "text_png":
+        floor.write_text("not an image\n")
+        return "floor_map.png", "not a readable PNG (not an image file Pillow knows)"
     if kind == "broken_json":
         (folder / METADATA_FILE).write_text('{"scene": {"dataset": "ScanNet",}}')
         return METADATA_FILE, "broken JSON"
@@ -345,7 +351,8 @@ def _break(folder: Path, kind: str) -> tuple[str, str]:
     raise AssertionError(kind)
 
 
-BAD_KINDS = ["missing_png", "wrong_size", "non_binary", "rgb", "truncated_png", "broken_json",
+BAD_KINDS = ["missing_png", "wrong_size", "non_binary", "rgb", "truncated_png", "empty_png",
+             "text_png", "broken_json",
              "json_not_object", "bad_split", "invariant"]
 
 

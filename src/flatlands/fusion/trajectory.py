@@ -141,6 +141,9 @@ def read_trajectory(path: str | Path) -> list[Pose]:
         FlatLandsDataError: a missing file, or a malformed one (see the readers).
     """
     path = Path(path)
+    if path.is_dir():
+        raise FlatLandsDataError(str(path), "is a folder: --trajectory takes the trajectory "
+                                 "file (e.g. groundtruth.txt or a .log)")
     if not path.is_file():
         raise FlatLandsDataError(str(path), "trajectory file not found")
     return read_redwood_log(path) if path.suffix.lower() == ".log" else read_tum_trajectory(path)

@@ -189,11 +189,15 @@ def decode_map(data: bytes, where: str, grid_size: int = GRID_SIZE) -> np.ndarra
         FlatLandsDataError: not a readable PNG, not 8-bit grey (1-bit is accepted), the
             wrong size, or values other than 0 and 255.
     """
+    if not data:
+        raise FlatLandsDataError(where, "not a readable PNG (the file is empty)")
     try:
         image = Image.open(io.BytesIO(data))
         image.load()
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError,
-            Image.DecompressionBombError) as error:
+    except UnidentifiedImageError as error:  # its text names the in-memory buffer
+        raise FlatLandsDataError(where, "not a readable PNG (not an image file Pillow "
+                                 "knows)") from error
+    except (OSError, SyntaxError, ValueError, Image.DecompressionBombError) as error:
         raise FlatLandsDataError(where, f"not a readable PNG ({error})") from error
     if image.format != "PNG":
         raise FlatLandsDataError(where, f"not a PNG file (found {image.format})")
