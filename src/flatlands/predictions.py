@@ -82,6 +82,8 @@ def read_prediction(folder: str | Path, observation: Observation,
             if "samples" not in archive.files:
                 raise FlatLandsDataError(where, "npz has no array named 'samples'")
             samples = archive["samples"]
+    except FlatLandsDataError:  # a ValueError too: not to be wrapped in a second "where"
+        raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:  # EOF: empty file
         raise FlatLandsDataError(where, f"unreadable npz: {error or 'empty file'}") from error
     height, width = observation.floor.shape

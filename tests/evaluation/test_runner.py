@@ -66,6 +66,14 @@ def test_bad_predictions_are_rejected_naming_the_observation(release, tmp_path, 
                 "--out", str(tmp_path / "out2")) == 2
     assert "a2" in capsys.readouterr().err
 
+    np.savez(pred / "a2.npz", completions=np.zeros((2, 256, 256), dtype=bool))
+    assert _run("evaluate", "--data", str(release), "--predictions", str(pred),
+                "--out", str(tmp_path / "out_name")) == 2
+    message = capsys.readouterr().err
+    assert message.rstrip().endswith(
+        f"{pred / 'a2.npz'} (observation a2): npz has no array named 'samples'")
+    assert message.count("a2.npz") == 1
+
     (pred / "a2.npz").unlink()
     assert _run("evaluate", "--data", str(release), "--predictions", str(pred),
                 "--out", str(tmp_path / "out3")) == 2
