@@ -120,6 +120,18 @@ def test_results_do_not_depend_on_batch_size(release, tmp_path):
     assert _rows(tmp_path / "s12") != _rows(tmp_path / "b5")
 
 
+def test_predictions_into_a_folder_of_other_settings_are_refused_with_the_way_out(
+        release, tmp_path, capsys):
+    pred = tmp_path / "pred"
+    assert _run("predict", "--data", str(release), "--method", "all_floor", "--out",
+                str(pred)) == 0
+    assert _run("predict", "--data", str(release), "--method", "uniform_random", "-K", "2",
+                "--out", str(pred)) == 2
+    assert capsys.readouterr().err.rstrip().endswith(
+        f"{pred / 'predictions.json'}: written with other settings (method, samples); write "
+        "to another --out, or remove the folder to start again")
+
+
 def test_rerun_with_other_settings_is_refused(release, tmp_path):
     out = tmp_path / "run"
     evaluate(release, method_source("all_floor", None, 1, 0), out, progress=False)

@@ -185,3 +185,14 @@ def test_models_command_lists_and_ships_with_scores(empty_zoo, tmp_path, capsys)
     # from the IoUs as evaluated, not from their roundings
     assert entry.scores["tiny"]["error_removed"] == round(1 - (1 - iou) / (1 - floor_iou), 6)
     assert entry.rebuild == ("flatlands train x",) and entry.steps == 123
+
+
+@pytest.mark.parametrize("argv, shown", [(["list", "runs/unet"], "RUN"),
+                                         (["card", "--fp32"], "--fp32"),
+                                         (["--id", "x"], "--id")])
+def test_a_ship_option_outside_ship_is_refused(argv, shown, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["models", *argv])
+    action = argv[0] if argv[0] in ("list", "card") else "list"
+    assert info.value.code == 2
+    assert f"{shown} is for 'models ship', not 'models {action}'" in capsys.readouterr().err

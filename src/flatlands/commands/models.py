@@ -69,9 +69,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run, _parser=parser)
 
 
+SHIP_OPTIONS: tuple[str, ...] = ("run", "id", "conditioning", "data_description",
+                                 "train_minutes", "rebuild", "score", "member", "fp32",
+                                 "frame_default", "fusion_default", "not_default")
+"""The arguments only ``models ship`` reads."""
+
+
 def run(args: argparse.Namespace) -> int:
     if args.action == "ship":
         return _ship(args)
+    given = [name for name in SHIP_OPTIONS
+             if getattr(args, name) not in (None, False, [], "")]
+    if given:
+        shown = "RUN" if given[0] == "run" else f"--{given[0].replace('_', '-')}"
+        args._parser.error(f"{shown} is for 'models ship', not 'models {args.action}'")
     if args.action == "card":
         print(render_card(shipped_models()))
         return 0

@@ -44,7 +44,9 @@ def predict(
     if previous and previous != info:
         changed = sorted(k for k in info.keys() | previous.keys() if info.get(k) != previous.get(k))
         raise FlatLandsDataError(out / "predictions.json",
-                                 f"written with other settings ({', '.join(changed)})")
+                                 f"written with other settings ({', '.join(changed)}); "
+                                 "write to another --out, or remove the folder to start "
+                                 "again")
     observations = open_observations(
         data, split=split, skip_invalid=skip_invalid,
         ood_sources=None if ood_sources is None else tuple(ood_sources))
