@@ -210,6 +210,9 @@ def test_benchmark_refuses_a_learned_method_without_checkpoint(report_release, t
     (["--methods", "unet="], "expected NAME or NAME=CHECKPOINT"),
     (["--methods", "all_floor", "--multi-solution", "1", "--multi-solution-size", "1"],
      "argument --multi-solution-size: must be an integer >= 2"),
+    (["--methods", "all_floor", "uniform_random", "--guidance", "1", "2"],
+     "--guidance: sweeps the samplers' guidance, and none of all_floor, uniform_random has a "
+     "sampler"),
 ])
 def test_benchmark_refuses_a_bad_method_or_size_before_writing(argv, rule, report_release,
                                                                tmp_path, capsys):

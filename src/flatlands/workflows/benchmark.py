@@ -133,6 +133,10 @@ def plan_methods(config: BenchmarkConfig) -> list[PlannedMethod]:
     names = [m.folder_name for m in planned]
     if len(set(names)) != len(names):
         raise FlatLandsDataError(", ".join(config.methods), "a method is listed twice")
+    if config.guidance and not any("guidance" in classes[m.name].sampler_options
+                                   for m in planned):
+        raise FlatLandsDataError("--guidance", "sweeps the samplers' guidance, and none of "
+                                 f"{', '.join(config.methods)} has a sampler")
     return planned
 
 
