@@ -37,6 +37,8 @@ def test_sides_not_divisible_by_two_to_the_depth_are_rejected() -> None:
 def test_widths_must_suit_the_group_count() -> None:
     with pytest.raises(ValueError, match="norm_groups"):
         UNetConfig(base_channels=12, norm_groups=8)
+    with pytest.raises(ValueError, match=r"base_channels \(0\) must be a positive multiple"):
+        UNetConfig(base_channels=0, norm_groups=8)  # 0 is a multiple of 8, and no network
 
 
 def double_conv_parameters(c_in: int, c_out: int) -> int:

@@ -47,7 +47,7 @@ class UNetConfig:
             raise ValueError("in_channels and out_channels must be >= 1")
         if self.depth < 1:
             raise ValueError(f"depth must be >= 1, got {self.depth}")
-        if self.norm_groups < 1 or self.base_channels % self.norm_groups:
+        if self.norm_groups < 1 or self.base_channels < 1 or self.base_channels % self.norm_groups:
             raise ValueError(
                 f"base_channels ({self.base_channels}) must be a positive multiple of "
                 f"norm_groups ({self.norm_groups})"
