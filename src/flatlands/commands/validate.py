@@ -6,7 +6,9 @@ from __future__ import annotations
 import argparse
 import sys
 from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
@@ -20,6 +22,7 @@ from flatlands.io.release import (
     resolve_ood_sources,
 )
 from flatlands.io.store import MANIFEST_NAME
+from flatlands.observation import Observation
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -54,26 +57,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _validate_store(args: argparse.Namespace) -> int:
-    """A packed store: every observation read back (its checksums and the map invariants
-    checked), counted per split and source."""
-    store = open_observations(args.release, ood_sources=args.ood_sources)
-    errors: list[FlatLandsDataError] = []
-    counts: Counter[tuple[str, str, bool]] = Counter()
-    progress = tqdm(range(len(store)), unit="obs", disable=args.quiet, file=sys.stderr)
-    for index in progress:
+def _read_each(items: Iterable[Any], read: Callable[[Any], Observation],
+               args: argparse.Namespace, errors: list[FlatLandsDataError]
+               ) -> Iterator[Observation]:
+    """``read(item)`` for each of ``items`` under a progress bar; a bad one stops the run,
+    or with ``--skip-invalid`` is listed, kept in ``errors`` and skipped."""
+    progress = tqdm(items, unit="obs", disable=args.quiet, file=sys.stderr)
+    for item in progress:
         try:
-            observation = store[index]
+            observation = read(item)
         except FlatLandsDataError as error:
             if not args.skip_invalid:
                 raise
             errors.append(error)
             progress.write(f"invalid: {error}", file=sys.stderr)
             continue
-        counts[(observation.split or "none", observation.source, observation.ood)] += 1
+        yield observation
+
+
+def _print_counts(counts: Counter[tuple[str, str, bool]]) -> None:
     print(f"{'split':<8} {'source':<16} {'ood':<4} {'observations':>12}")
     for (split, source, ood), count in sorted(counts.items()):
         print(f"{split:<8} {source:<16} {int(ood):<4} {count:>12}")
+
+
+def _validate_store(args: argparse.Namespace) -> int:
+    """A packed store: every observation read back (its checksums and the map invariants
+    checked), counted per split and source."""
+    store = open_observations(args.release, ood_sources=args.ood_sources)
+    errors: list[FlatLandsDataError] = []
+    counts: Counter[tuple[str, str, bool]] = Counter(
+        (observation.split or "none", observation.source, observation.ood)
+        for observation in _read_each(range(len(store)), store.__getitem__, args, errors))
+    _print_counts(counts)
     print(f"packed store of {len(store)} observations: {sum(counts.values())} valid, "
           f"{len(errors)} invalid")
     return 2 if errors else 0
@@ -93,26 +109,15 @@ def run(args: argparse.Namespace) -> int:
     with Release(args.release, split_from=args.split_from) as release:
         if not release.entries:
             raise FlatLandsDataError(release.path, "no observation folders found")
-        progress = tqdm(release.entries, unit="obs", disable=args.quiet, file=sys.stderr)
-        for entry in progress:
-            try:
-                observation = release.read(entry)
-            except FlatLandsDataError as error:
-                if not args.skip_invalid:
-                    raise
-                errors.append(error)
-                progress.write(f"invalid: {error}", file=sys.stderr)
-                continue
+        for observation in _read_each(release.entries, release.read, args, errors):
             counts[(observation.split or "none", observation.source)] += 1
             statement = declared_ood(observation.metadata)
             if statement is not None:
                 (declared if statement else stated).add(observation.source)
         found = len(release)
     ood = {canonical_source(s) for s in resolve_ood_sources(declared, args.ood_sources, stated)}
-
-    print(f"{'split':<8} {'source':<16} {'ood':<4} {'observations':>12}")
-    for (split, source), count in sorted(counts.items()):
-        print(f"{split:<8} {source:<16} {int(source in ood):<4} {count:>12}")
+    _print_counts(Counter({(split, source, source in ood): count
+                           for (split, source), count in counts.items()}))
     valid = sum(counts.values())
     print(f"{found} observation folders: {valid} valid, {len(errors)} invalid")
     return 2 if errors else 0
