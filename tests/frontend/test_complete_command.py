@@ -272,6 +272,33 @@ def test_batch_folder_with_one_degenerate_frame(tmp_path, capsys):
     assert summary["seed"] == 0 and summary["frame_seed"] != 0
 
 
+def test_a_batch_rerun_resumes_keeping_the_completed_frames(tmp_path, capsys):
+    """The same command again completes only what is missing: a completed frame's folder is
+    kept as it was, a frame added since (or rejected before) is done; other settings are
+    refused unless --overwrite."""
+    folder = tmp_path / "frames"
+    save_frame(folder, "rgb_a", depth_name="depth_a.npy")
+    out = tmp_path / "out"
+    argv = command(folder, folder, out, "--intrinsics", *INTRINSICS)
+    assert main(argv) == 0
+    first = (out / "rgb_a" / "summary.json").stat().st_mtime_ns
+    save_frame(folder, "rgb_b", depth_name="depth_b.npy")  # arrived later
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert "2 frames: 2 completed (1 by an earlier run), 0 rejected" in capsys.readouterr().out
+    assert (out / "rgb_a" / "summary.json").stat().st_mtime_ns == first
+    report = json.loads((out / "frames.json").read_text())
+    assert [Path(frame["image"]).name for frame in report["frames"]] == ["rgb_a.png", "rgb_b.png"]
+    assert (out / "rgb_b" / "summary.json").is_file()
+    # another seed: refused, naming it; --overwrite redoes every frame
+    assert main([*argv, "--seed", "3"]) == 2
+    assert ("frames.json: a batch of other settings (seed); use --overwrite to redo every "
+            "frame, or another --out") in capsys.readouterr().err
+    assert main([*argv, "--seed", "3", "--overwrite"]) == 0
+    assert (out / "rgb_a" / "summary.json").stat().st_mtime_ns != first
+    assert json.loads((out / "frames.json").read_text())["settings"]["seed"] == 3
+
+
 def test_batch_depth_matching_rule(tmp_path):
     from flatlands.workflows.complete import match_depth
 

@@ -22,6 +22,7 @@ frame's samples do not depend on the others. Both are recorded in ``summary.json
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
@@ -30,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from flatlands.errors import FlatLandsDataError
-from flatlands.files import atomic_write_json, check_replaceable
+from flatlands.files import atomic_write_json, check_replaceable, read_json
 from flatlands.grid import CAMERA_HEIGHT_M
 
 IMAGE_SUFFIXES: tuple[str, ...] = (".jpg", ".jpeg", ".png")
@@ -396,6 +397,47 @@ def _batch_frames(task: CompleteTask, folder: Path) -> list[tuple[Path, Path | N
     return frames
 
 
+BATCH_UNSET: tuple[str, ...] = ("out", "overwrite", "quiet", "device")
+"""Task fields that do not change a batch's outputs (not compared when it resumes)."""
+
+
+def batch_settings(task: CompleteTask) -> dict[str, Any]:
+    """What a batch's outputs depend on (``frames.json``'s ``settings``), as JSON values."""
+    values = {name: getattr(task, name) for name in CompleteTask.__dataclass_fields__
+              if name not in BATCH_UNSET}
+    for name in ("image", "depth"):  # the same folders however they are typed
+        if values[name] is not None:
+            values[name] = str(Path(values[name]).resolve())
+    return json.loads(json.dumps(values))  # tuples -> lists, as read back
+
+
+def _finished_frames(out: Path, settings: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The completed frames of an earlier batch into ``out`` with the same settings, by
+    image file name (their ``OUT/<stem>/`` intact), so a rerun resumes; none when ``out`` is
+    new.
+
+    Raises:
+        FlatLandsDataError: ``out`` holds something else, or a batch of other settings.
+    """
+    if not out.exists():
+        return {}
+    report_path = out / "frames.json"
+    if not report_path.is_file():
+        raise FlatLandsDataError(out, "output folder already exists and holds no frames.json "
+                                 "(use --overwrite to write into it)")
+    previous = read_json(report_path, "use --overwrite to redo every frame")
+    recorded = previous.get("settings") if isinstance(previous, dict) else None
+    if recorded != settings:
+        changed = (["(written before batches resumed)"] if not isinstance(recorded, dict)
+                   else sorted(key for key in settings.keys() | recorded.keys()
+                               if settings.get(key) != recorded.get(key)))
+        raise FlatLandsDataError(report_path, f"a batch of other settings ({', '.join(changed)}"
+                                 "); use --overwrite to redo every frame, or another --out")
+    return {Path(record["image"]).name: record for record in previous.get("frames", [])
+            if record.get("status") == "completed"
+            and (out / Path(record["image"]).stem / "summary.json").is_file()}
+
+
 def _run_batch(task: CompleteTask, folder: Path) -> int:
     from tqdm import tqdm
 
@@ -406,17 +448,20 @@ def _run_batch(task: CompleteTask, folder: Path) -> int:
     out = Path(task.out)
     if out.exists() and not out.is_dir():
         raise FlatLandsDataError(out, "exists and is not a folder")
-    if out.exists() and not task.overwrite:
-        raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
-                                      "write into it)")
+    settings = batch_settings(task)
+    done = {} if task.overwrite else _finished_frames(out, settings)
     context, model_loading = build_context(task)
     out.mkdir(parents=True, exist_ok=True)
     records: list[dict[str, Any]] = []
     report = {"images": str(folder), "depth": task.depth, "method": task.method,
               "checkpoint": task.checkpoint, "samples": task.samples, "seed": task.seed,
-              "floor": context.floor, "model_loading_s": model_loading, "frames": records}
+              "floor": context.floor, "model_loading_s": model_loading, "settings": settings,
+              "frames": records}
     bar = tqdm(frames, desc="complete", unit="frame", disable=task.quiet)
     for image, depth_path in bar:
+        if image.name in done:  # an earlier run of this command completed it
+            records.append(done[image.name])
+            continue
         record: dict[str, Any] = {"image": str(image),
                                   "depth": None if depth_path is None else str(depth_path),
                                   "output": None, "status": "completed", "reason": None,
@@ -447,10 +492,13 @@ def _run_batch(task: CompleteTask, folder: Path) -> int:
                       f"{record['reason']}", file=sys.stderr)
         records.append(record)
         atomic_write_json(out / "frames.json", report)
+    atomic_write_json(out / "frames.json", report)  # also when every frame was done before
     counts = {status: sum(record["status"] == status for record in records)
               for status in ("completed", "rejected", "error")}
-    print(f"{len(records)} frames: {counts['completed']} completed, {counts['rejected']} "
-          f"rejected, {counts['error']} with bad input; see {out / 'frames.json'}")
+    earlier = f" ({len(done)} by an earlier run)" if done else ""
+    print(f"{len(records)} frames: {counts['completed']} completed{earlier}, "
+          f"{counts['rejected']} rejected, {counts['error']} with bad input; see "
+          f"{out / 'frames.json'}")
     return 2 if counts["error"] else 0
 
 
