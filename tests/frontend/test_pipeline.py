@@ -278,6 +278,7 @@ def test_inconsistent_inputs_are_value_errors(analytic_floor):
 @pytest.mark.skipif(not NYU.is_dir(), reason=f"NYU sample frames not found at {NYU}")
 def test_real_nyu_frames_pass_the_filter():
     from flatlands.frontend.depth_io import load_rgb
+    from flatlands.workflows.complete import height_warning
 
     cameras = json.loads((NYU / "cameras.json").read_text())
     for camera in cameras["frames"]:
@@ -288,5 +289,7 @@ def test_real_nyu_frames_pass_the_filter():
                            expected_shape=rgb.shape[:2])
         frame = observe_frame(rgb, depth, intrinsics, floor="geometric")
         assert 0.5 <= frame.camera_height_m <= 2.0, camera["rgb"]
+        assert height_warning(frame.camera_height_m) is None  # the true scale: no warning
+        assert height_warning(frame.camera_height_m / 5) is not None  # TUM's 5000 on mm
         assert frame.observed_floor.any(), camera["rgb"]
         assert frame.inlier_ratio >= 0.6 and frame.floor_coverage >= 0.05
