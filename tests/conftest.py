@@ -59,18 +59,22 @@ def write_ros2_bag():
     from scipy.spatial.transform import Rotation
 
     rosbags = pytest.importorskip("rosbags")  # noqa: F841  (the ros extra)
-    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import Writer as Writer2
     from rosbags.typesys import Stores, get_typestore
 
-    store = get_typestore(Stores.ROS2_HUMBLE)
+    stores = {False: get_typestore(Stores.ROS2_HUMBLE), True: get_typestore(Stores.ROS1_NOETIC)}
+    ros1 = False  # the bag being written (set by write)
+    store = stores[ros1]
     types = store.types
 
     def header(stamp, frame="camera"):
         seconds = int(stamp)
-        return types["std_msgs/msg/Header"](
-            stamp=types["builtin_interfaces/msg/Time"](sec=seconds,
-                                                       nanosec=round((stamp - seconds) * 1e9)),
-            frame_id=frame)
+        time = types["builtin_interfaces/msg/Time"](sec=seconds,
+                                                    nanosec=round((stamp - seconds) * 1e9))
+        if ros1:  # ROS 1's header counts its messages
+            return types["std_msgs/msg/Header"](seq=0, stamp=time, frame_id=frame)
+        return types["std_msgs/msg/Header"](stamp=time, frame_id=frame)
 
     def image(stamp, pixels, encoding):
         height = pixels.shape[0]
@@ -100,15 +104,22 @@ def write_ros2_bag():
 
     def camera_info(stamp, intrinsics, width, height):
         fx, fy, cx, cy = intrinsics
-        return types["sensor_msgs/msg/CameraInfo"](
+        matrices = {"d": np.zeros(5), "k": np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1.0]),
+                    "r": np.eye(3).ravel(), "p": np.zeros(12)}
+        return types["sensor_msgs/msg/CameraInfo"](  # ROS 1 spells D, K, R, P in capitals
             header=header(stamp), height=height, width=width, distortion_model="plumb_bob",
-            d=np.zeros(5), k=np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1.0]),
-            r=np.eye(3).ravel(), p=np.zeros(12), binning_x=0, binning_y=0,
+            **{name.upper() if ros1 else name: value for name, value in matrices.items()},
+            binning_x=0, binning_y=0,
             roi=types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0,
                                                           width=0, do_rectify=False))
 
-    def write(path, frames, intrinsics, depth_delay=0.005, late=()):
-        with Writer(path, version=8) as writer:
+    def write(path, frames, intrinsics, depth_delay=0.005, late=(), ros1_bag=False):
+        """A ROS 2 bag folder at ``path``, or with ``ros1_bag`` a ROS 1 ``.bag`` file."""
+        nonlocal ros1, store, types
+        ros1, store = ros1_bag, stores[ros1_bag]
+        types = store.types
+        writer_context = Writer1(path) if ros1 else Writer2(path, version=8)
+        with writer_context as writer:
             connections = {
                 name: writer.add_connection(topic, msgtype, typestore=store)
                 for name, topic, msgtype in (
@@ -118,8 +129,9 @@ def write_ros2_bag():
                     ("odom", "/odom", "nav_msgs/msg/Odometry"))}
 
             def put(name, stamp, message):
+                serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
                 writer.write(connections[name], round(stamp * 1e9),
-                             store.serialize_cdr(message, message.__msgtype__))
+                             serialize(message, message.__msgtype__))
 
             height, width = frames[0][1].shape[:2]
             put("info", 0.0, camera_info(0.0, intrinsics, width, height))

@@ -265,8 +265,9 @@ def test_tum_frames_take_their_own_depth_else_the_nearest_within_20_ms(sequence)
     assert summary["skipped"] == {"missing depth": 1}
 
 
+@pytest.mark.parametrize("ros1", [False, True], ids=["ROS 2 bag", "ROS 1 bag"])
 def test_a_bag_fuses_like_its_files_and_its_map_bag_matches_the_map(sequence, tmp_path,
-                                                                  write_ros2_bag):
+                                                                  write_ros2_bag, ros1):
     from rosbags.highlevel import AnyReader
 
     poses = [camera_to_world(0.0, 0.0, 0.0), camera_to_world(-1.0, 1.5, math.radians(-30))]
@@ -275,8 +276,8 @@ def test_a_bag_fuses_like_its_files_and_its_map_bag_matches_the_map(sequence, tm
         rgb = np.asarray(Image.open(sequence / "rgb" / f"{index:03d}.png"))
         depth = np.asarray(Image.open(sequence / "depth" / f"{index:03d}.png"))
         frames.append((10.0 + index, rgb, depth, pose))
-    bag = write_ros2_bag(tmp_path / "recording", frames,
-                         (FOCAL, FOCAL, WIDTH / 2, HEIGHT / 2))
+    bag = write_ros2_bag(tmp_path / ("recording.bag" if ros1 else "recording"), frames,
+                         (FOCAL, FOCAL, WIDTH / 2, HEIGHT / 2), ros1_bag=ros1)
     out = tmp_path / "from_bag"
     assert main(["fuse", str(bag), "--method", "all_floor", "--every", "1", "--map-bag",
                  "--out", str(out), "--quiet"]) == 0

@@ -155,7 +155,8 @@ def read_bag_frames(path: str | Path, topics: dict[str, str] | None = None,
     if not messages["camera_info"]:
         raise FlatLandsDataError(where, f"no message on {topics['camera_info']!r}")
     info = messages["camera_info"][0][1]
-    matrix = [float(value) for value in info.k]
+    k = getattr(info, "k", None)  # ROS 2 spells the matrix k, ROS 1 K
+    matrix = [float(value) for value in (info.K if k is None else k)]
     intrinsics = (matrix[0], matrix[4], matrix[2], matrix[5])
     for role in ("depth", "pose"):
         messages[role].sort(key=lambda item: item[0])
