@@ -189,6 +189,9 @@ def check_replaceable(target: str | Path, marker: str, what: str,
     if str(target) in ("", ".") or target.resolve() in (here, *here.parents):
         raise FlatLandsDataError(target, "is the current folder or holds it; give a new "
                                  "output folder")
+    above = next((parent for parent in target.parents if parent.is_file()), None)
+    if above is not None:
+        raise FlatLandsDataError(target, f"{above} is a file, not a folder")
     if not target.exists():
         return
     if not target.is_dir():

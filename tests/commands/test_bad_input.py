@@ -317,6 +317,10 @@ OUTPUT_COMMANDS = {  # DATA and OUT are filled in
     "benchmark": ["benchmark", "--data", "DATA", "--methods", "all_floor", "--out", "OUT",
                   "--quiet"],
     "demo": ["demo", "--method", "all_floor", "--out", "OUT"],
+    "e2e": ["e2e", "--from", "procedural", "--scenes", "1", "--methods", "all_floor", "--out",
+            "OUT", "--quiet"],
+    "e2e-trajectory": ["e2e", "--from", "procedural", "--scenes", "1", "--trajectory",
+                       "--methods", "all_floor", "--out", "OUT", "--quiet"],
 }
 
 
@@ -360,6 +364,17 @@ def test_a_folder_of_other_files_is_not_replaced(command, tmp_path, evaluation) 
     # an earlier output of the command itself is replaced
     assert _run([*argv, str(tmp_path / "fresh")])[0] == 0
     assert _run([*argv, str(tmp_path / "fresh")])[0] == 0
+
+
+@pytest.mark.parametrize("trajectory", [[], ["--trajectory"]], ids=["chain", "trajectory"])
+def test_e2e_refuses_a_folder_of_other_files_before_any_work(trajectory, tmp_path,
+                                                            evaluation) -> None:
+    """An evaluate output is not an e2e output: its per_observation.csv was overwritten."""
+    before = (evaluation / "per_observation.csv").read_bytes()
+    status, printed = _run(["e2e", "--from", "procedural", "--scenes", "1", *trajectory,
+                            "--methods", "all_floor", "--out", str(evaluation), "--quiet"])
+    assert status == 2 and "holds files that are not a flatlands e2e" in printed, printed
+    assert (evaluation / "per_observation.csv").read_bytes() == before
 
 
 def test_the_current_folder_is_never_an_output_to_replace(tmp_path, monkeypatch) -> None:

@@ -18,11 +18,14 @@ from flatlands.commands._common import (
     add_outlier_argument,
     frontend_config,
 )
+from flatlands.files import check_replaceable
 from flatlands.observation import CONDITIONINGS
+from flatlands.report.results import TRAJECTORY_STUDY_FILE
 from flatlands.synthesis.config import SynthesisConfig
 from flatlands.workflows.end_to_end import (
     DEFAULT_PER_SCENE,
     FLOOR_SOURCES,
+    JSON_FILE,
     MARKDOWN_FILE,
     EndToEndConfig,
     MethodSpec,
@@ -151,6 +154,10 @@ def run_trajectories(args: argparse.Namespace) -> int:
 
 def run(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
+    # before any work: an earlier output of this study is replaced, nothing else
+    marker = TRAJECTORY_STUDY_FILE if args.trajectory else JSON_FILE
+    check_replaceable(args.out, marker, "flatlands e2e" + (" --trajectory" if args.trajectory
+                                                           else ""))
     if args.trajectory:
         return run_trajectories(args)
     for option in ("frames", "odometry_noise", "profile", "goals"):
