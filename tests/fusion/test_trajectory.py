@@ -75,6 +75,10 @@ def test_a_missing_or_empty_file_is_refused(tmp_path):
     with pytest.raises(FlatLandsDataError, match="is a folder: --trajectory takes the "
                                                  "trajectory file"):
         read_trajectory(tmp_path)
+    for name in ("frame.jpg", "random.log"):  # an image given by mistake, or noise
+        (tmp_path / name).write_bytes(b"\xff\xd8\xff\xe0" + bytes(range(256)))
+        with pytest.raises(FlatLandsDataError, match=f"{name}: not a text file"):
+            read_trajectory(tmp_path / name)
     (tmp_path / "empty.txt").write_text("# nothing\n")
     with pytest.raises(FlatLandsDataError, match="no pose"):
         read_trajectory(tmp_path / "empty.txt")

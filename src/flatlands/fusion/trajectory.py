@@ -66,6 +66,15 @@ def _numbers(path: Path, number: int, line: str, count: int, what: str) -> list[
     return values
 
 
+def _text(path: Path) -> str:
+    """The trajectory file's text (UTF-8)."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise FlatLandsDataError(str(path), f"not a text file (byte {error.start} is not "
+                                 "UTF-8): a trajectory is TUM text or a Redwood .log") from error
+
+
 def read_tum_trajectory(path: str | Path) -> list[Pose]:
     """Read a TUM RGB-D trajectory file.
 
@@ -75,7 +84,7 @@ def read_tum_trajectory(path: str | Path) -> list[Pose]:
     """
     path = Path(path)
     poses: list[Pose] = []
-    for number, raw in enumerate(path.read_text().splitlines(), start=1):
+    for number, raw in enumerate(_text(path).splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
@@ -106,7 +115,7 @@ def read_redwood_log(path: str | Path) -> list[Pose]:
     """
     path = Path(path)
     lines = [(number, raw.strip()) for number, raw in
-             enumerate(path.read_text().splitlines(), start=1) if raw.strip()]
+             enumerate(_text(path).splitlines(), start=1) if raw.strip()]
     if len(lines) % 5:
         number = lines[-1][0] if lines else 1
         raise FlatLandsDataError(f"{path}:{number}", "truncated record: each frame is a "
