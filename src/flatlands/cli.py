@@ -51,7 +51,12 @@ def _out_of_memory(command: str, error: BaseException) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point. Returns the exit status (0 ok, 2 bad input or a file the system refused,
     130 interrupted)."""
-    args, unknown = build_parser().parse_known_args(argv)
+    try:
+        parser = build_parser()  # imports every command: seconds, and Ctrl-C may come
+    except KeyboardInterrupt:
+        print("flatlands: interrupted", file=sys.stderr)
+        return 130
+    args, unknown = parser.parse_known_args(argv)
     if unknown:  # the subcommand's usage, not the top-level one
         args._parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     try:
@@ -72,8 +77,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 error):
             raise
         return _out_of_memory(args.command, error)
-    except KeyboardInterrupt:
-        print(f"flatlands {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt:  # on a line of its own, after any progress bar
+        print(f"\nflatlands {args.command}: interrupted", file=sys.stderr)
         return 130
 
 

@@ -394,7 +394,7 @@ def test_an_interrupted_command_says_so_in_one_line(monkeypatch) -> None:
 
     monkeypatch.setattr(methods, "run", interrupted)
     status, printed = _run(["methods"])
-    assert status == 130 and printed == "flatlands methods: interrupted\n"
+    assert status == 130 and printed == "\nflatlands methods: interrupted\n"
 
 
 @pytest.mark.parametrize("error", [MemoryError("Unable to allocate 48.8 GiB for an array"),
@@ -462,3 +462,12 @@ def test_an_option_the_command_would_ignore_is_refused(argv, rule, tmp_path) -> 
     status, printed = _run([*argv, "--out", str(tmp_path / "out"), "--quiet"])
     assert status == 2 and printed.rstrip().endswith(rule), printed
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_interrupt_while_the_commands_load_says_so_in_one_line(monkeypatch) -> None:
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    status, printed = _run(["methods"])
+    assert status == 130 and printed == "flatlands: interrupted\n"
