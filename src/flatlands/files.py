@@ -196,12 +196,12 @@ def check_replaceable(target: str | Path, marker: str, what: str,
         return
     if not target.is_dir():
         raise FlatLandsDataError(target, "exists and is not a folder")
-    if not overwrite:
-        raise FlatLandsDataError(target, "output folder already exists (use --overwrite to "
-                                 "replace it)")
     if any(target.iterdir()) and not (target / marker).is_file():
         raise FlatLandsDataError(target, f"holds files that are not a {what} output (no "
                                  f"{marker}); not replacing it")
+    if not overwrite:
+        raise FlatLandsDataError(target, "output folder already exists (use --overwrite to "
+                                 "replace it)")
 
 
 @contextmanager

@@ -471,3 +471,14 @@ def test_an_interrupt_while_the_commands_load_says_so_in_one_line(monkeypatch) -
     monkeypatch.setattr(cli, "build_parser", interrupted)
     status, printed = _run(["methods"])
     assert status == 130 and printed == "flatlands: interrupted\n"
+
+
+def test_a_folder_of_other_files_is_named_so_with_or_without_overwrite(tmp_path) -> None:
+    """Not "use --overwrite", which would then be refused as well."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    for extra in ([], ["--overwrite"]):
+        status, printed = _run(["demo", "--method", "all_floor", "--out", str(mine), *extra])
+        assert status == 2 and "holds files that are not a flatlands demo output" in printed
+        assert "use --overwrite" not in printed
