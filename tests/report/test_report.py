@@ -17,7 +17,10 @@ from flatlands.cli import main
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.runner import evaluate
 from flatlands.evaluation.sources import method_source
+from flatlands.io.release import write_release
 from flatlands.report.build import ReportConfig, build_report
+
+from .conftest import VIEWS, make_view
 
 
 def csv_rows(folder: Path) -> list[dict[str, str]]:
@@ -266,6 +269,18 @@ def test_rows_on_different_observations_get_a_note(report_release, evaluations, 
                             ReportConfig(dpi=40))
     assert any("other observations" in note and "all_floor" in note
                for note in manifest["notes"])
+
+
+def test_a_missing_or_wrong_data_set_for_the_figures_is_named(evaluations, tmp_path):
+    with pytest.raises(FlatLandsDataError, match="nowhere: --data not found"):
+        build_report([evaluations["all_floor"]], tmp_path / "r1",
+                     ReportConfig(dpi=40, data=str(tmp_path / "nowhere")))
+    other = tmp_path / "other_release"  # a data set holding none of the gallery's views
+    write_release([make_view(("z0", *VIEWS[0][1:]))], other)
+    manifest = build_report([evaluations["all_floor"]], tmp_path / "r2",
+                            ReportConfig(dpi=40, data=str(other)))
+    assert (f"The data set {other} (--data) holds none of the evaluations' gallery "
+            "observations: no qualitative figures.") in manifest["notes"]
 
 
 def test_a_missing_report_extra_is_named_with_the_install_command(tmp_path, monkeypatch):

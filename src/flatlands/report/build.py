@@ -132,7 +132,9 @@ def _figures_of_evaluations(page: _Page, found: Discovered, config: ReportConfig
     ids = [obs_id for obs_id in ids if observations[obs_id] is not None]
     if not ids:
         notes.append("The data the evaluations name cannot be opened (moved? pass --data): "
-                     "no qualitative figures.")
+                     "no qualitative figures." if config.data is None else
+                     f"The data set {config.data} (--data) holds none of the evaluations' "
+                     "gallery observations: no qualitative figures.")
         return written
     rows = []
     for obs_id in ids[:config.gallery]:
@@ -336,6 +338,9 @@ def build_report(inputs: Sequence[str | Path], out: str | Path,
     """
     config = config or ReportConfig()
     check_replaceable(out, JSON_FILE, "flatlands report")
+    if config.data is not None and not Path(config.data).exists():
+        raise FlatLandsDataError(config.data, "--data not found (the data set of the "
+                                 "figures' maps)")
     found = discover(list(inputs))
     if not (found.evaluations or found.sweeps or found.studies or found.trajectories):
         raise FlatLandsDataError(", ".join(map(str, inputs)), "nothing to report")
