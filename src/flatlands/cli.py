@@ -43,8 +43,8 @@ def _refusal(error: OSError) -> str:
 
 def _out_of_memory(command: str, error: BaseException) -> int:
     first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-    print(f"flatlands {command}: error: out of memory ({first}); lower -K or --batch-size",
-          file=sys.stderr)
+    print(f"flatlands {command}: error: out of memory ({first}); lower -K or --batch-size "
+          "where the command has them, or check the input's size and scale", file=sys.stderr)
     return 2
 
 
