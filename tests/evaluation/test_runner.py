@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -288,3 +289,20 @@ def test_a_model_scored_in_another_conditioning_than_its_training_is_noted(
     note = (f"note: {folder} was trained for the open conditioning and is scored in the paper "
             "conditioning (--conditioning open matches its training)")
     assert (note in capsys.readouterr().err) == noted
+
+
+def test_data_replaced_under_the_same_path_is_not_resumed_as_the_old(release, tmp_path):
+    data = tmp_path / "data"
+    shutil.copytree(release, data)
+    out = tmp_path / "run"
+    evaluate(data, method_source("all_floor", None, 1, 0), out, progress=False)
+    # a run.json from before the fingerprint still resumes
+    run = json.loads((out / "run.json").read_text())
+    (out / "run.json").write_text(json.dumps({k: v for k, v in run.items() if k != "scored"}))
+    evaluate(data, method_source("all_floor", None, 1, 0), out, progress=False)
+    # the same path now holding other observations (one fewer): refused, saying why
+    victim = next(path for path in sorted((data / "test").iterdir()) if path.is_dir())
+    shutil.rmtree(victim)
+    with pytest.raises(FlatLandsDataError, match=r"other settings \(scored observations "
+                                                 r"\(the data changed\)\)"):
+        evaluate(data, method_source("all_floor", None, 1, 0), out, progress=False)

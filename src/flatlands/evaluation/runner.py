@@ -18,6 +18,7 @@ with other settings is not refused; an earlier run's files are never removed.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import shutil
 import sys
@@ -77,6 +78,14 @@ def load_summary(out: str | Path) -> dict[str, Any]:
         raise FlatLandsDataError(path, f"broken JSON: {error}") from error
 
 
+def scored_fingerprint(observations: Any, indices: Sequence[int]) -> str:
+    """The first 16 hex digits of the SHA-256 of the scored observations' ids, in order: a
+    data set replaced under the same path (``flatlands pack`` again) is not resumed as if
+    it were the one scored before."""
+    ids = "\n".join(observations.entries[index].obs_id for index in indices)
+    return hashlib.sha256(ids.encode("utf-8")).hexdigest()[:16]
+
+
 def _check_run(out: Path, settings: dict[str, Any], overwrite: bool) -> None:
     """Refuse to resume into ``out`` when an earlier run there used other settings."""
     path = out / RUN_FILE
@@ -86,12 +95,16 @@ def _check_run(out: Path, settings: dict[str, Any], overwrite: bool) -> None:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
             raise FlatLandsDataError(path, f"not readable JSON ({error}): remove the file or "
                                      "use --overwrite") from error
+        if isinstance(previous, dict):  # written before the fingerprint: taken on trust
+            previous.setdefault("scored", settings.get("scored"))
         if isinstance(previous, dict) and "checkpoint" in previous:
             # earlier runs recorded the folder as typed: resolve it as this run does
             previous["checkpoint"] = resolved_checkpoint(previous["checkpoint"])
         if previous != settings:
             changed = sorted(k for k in settings.keys() | previous.keys()
                              if settings.get(k) != previous.get(k))
+            changed = [("scored observations (the data changed)" if key == "scored" else key)
+                       for key in changed]
             raise FlatLandsDataError(
                 path, f"written by a run with other settings ({', '.join(changed)}); "
                 "use another --out or --overwrite",
@@ -201,7 +214,8 @@ def evaluate(
     _warn_unmatched(source, observations, data)
     settings = {"data": str(Path(data).resolve()), "split": split, "limit": limit,
                 "batch_size": batch_size, "ood_sources": list(observations.ood_sources),
-                "skip_invalid": skip_invalid, **source.describe()}
+                "skip_invalid": skip_invalid, **source.describe(),
+                "scored": scored_fingerprint(observations, indices)}
     if every != 1:  # recorded only when used, so earlier run.json files still match
         settings["every"] = every
     if paths:

@@ -156,7 +156,7 @@ def _figures_of_evaluations(page: _Page, found: Discovered, config: ReportConfig
 
 
 _RUN_KEYS = ("data", "split", "every", "limit", "batch_size", "ood_sources", "skip_invalid",
-             "method", "checkpoint", "samples", "seed", "predictions")
+             "method", "checkpoint", "samples", "seed", "predictions", "scored")
 
 
 def runs_table(evaluations: Sequence[EvaluationResult]) -> str:
