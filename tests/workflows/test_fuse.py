@@ -232,6 +232,24 @@ def test_depth_in_the_wrong_units_is_warned_of(sequence, capsys):
             in capsys.readouterr().err)
 
 
+@pytest.mark.parametrize("change, rule", [
+    (("--depth-scale", None), "--depth-scale: the depth files are 16-bit PNGs"),
+    (("--intrinsics", "0"), "--intrinsics: fx and fy must be numbers > 0, got 0 and 80"),
+])
+def test_an_option_every_frame_needs_is_checked_once_up_front(sequence, capsys, change, rule):
+    argv = ["fuse", str(sequence / "rgb"), "--depth", str(sequence / "depth"),
+            "--trajectory", str(sequence / "trajectory.log"), "--depth-scale", "1000",
+            "--intrinsics", str(FOCAL), str(FOCAL), str(WIDTH / 2), str(HEIGHT / 2),
+            "--method", "all_floor", "--out", str(sequence / "out"), "--quiet"]
+    option, value = change
+    at = argv.index(option)
+    argv = argv[:at] + argv[at + 2:] if value is None else [
+        *argv[:at + 1], value, *argv[at + 2:]]
+    assert main(argv) == 2
+    assert f"flatlands fuse: error: {rule}" in capsys.readouterr().err
+    assert not (sequence / "out").exists()
+
+
 def test_tum_frames_take_their_own_depth_else_the_nearest_within_20_ms(sequence):
     from scipy.spatial.transform import Rotation
 

@@ -486,6 +486,22 @@ def write_fused(out: Path, fusion: Fusion, free_threshold: float = 0.8,
             "unknown_cells": int((levels == UNKNOWN_LEVEL).sum())}
 
 
+def _check_frame_options(task: FuseTask, frames: list[Frame], from_bag: bool) -> None:
+    """Options every frame needs, checked once before the first frame (a wrong one would
+    otherwise skip every frame as unreadable)."""
+    if from_bag:
+        return
+    if task.depth_scale is None and any(frame.depth is not None
+                                        and frame.depth.suffix.lower() == ".png"
+                                        for frame in frames):
+        raise FlatLandsDataError("--depth-scale", "the depth files are 16-bit PNGs: give "
+                                 "their units per metre (TUM: 5000, NYU: 1000)")
+    if task.intrinsics is not None and not all(math.isfinite(value) and value > 0
+                                               for value in task.intrinsics[:2]):
+        raise FlatLandsDataError("--intrinsics", f"fx and fy must be numbers > 0, got "
+                                 f"{task.intrinsics[0]:g} and {task.intrinsics[1]:g}")
+
+
 def fuse(task: FuseTask) -> int:
     """Run ``flatlands fuse`` (module doc); the exit status (0, or 2 when no frame was
     fused)."""
@@ -508,6 +524,7 @@ def fuse(task: FuseTask) -> int:
     frames = list_frames(task)
     complete_task = _complete_task(task)
     from_bag = frames[0].rgb is not None
+    _check_frame_options(task, frames, from_bag)
     if from_bag:  # the bag holds the depth and the camera info
         complete_task = replace(complete_task, depth=str(task.frames),
                                 intrinsics=frames[0].intrinsics)
