@@ -455,3 +455,10 @@ def test_lazy_metadata_parses_on_access_and_names_the_record():
         with pytest.raises(FlatLandsDataError, match=rule) as info:
             len(LazyMetadata(data, "s.flst!/b"))
         assert info.value.where == "s.flst!/b"
+
+
+def test_packing_a_store_again_is_refused_with_what_to_do(packed, tmp_path):
+    with pytest.raises(FlatLandsDataError, match=r"store: is already a packed store \(every "
+                                                 r"command reads it as it is"):
+        pack_release(packed, tmp_path / "again", progress=False)
+    assert not (tmp_path / "again").exists()

@@ -845,6 +845,9 @@ def pack_release(
     release_path, out = Path(release_path), Path(out)
     if out.resolve() == release_path.resolve():
         raise FlatLandsDataError(str(out), "the store folder cannot be the release itself")
+    if release_path.is_dir() and (release_path / MANIFEST_NAME).is_file():
+        raise FlatLandsDataError(str(release_path), "is already a packed store (every command "
+                                 "reads it as it is; pack takes a release folder or zip)")
     ood_sources = None if ood_sources is None else tuple(ood_sources)
     errors: list[FlatLandsDataError] = []
     with Release(release_path, ood_sources=ood_sources or ()) as release:
