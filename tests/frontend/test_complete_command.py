@@ -282,6 +282,10 @@ def test_a_batch_rerun_resumes_keeping_the_completed_frames(tmp_path, capsys):
     argv = command(folder, folder, out, "--intrinsics", *INTRINSICS)
     assert main(argv) == 0
     first = (out / "rgb_a" / "summary.json").stat().st_mtime_ns
+    assert argv[argv.index("--floor") + 1] == "geometric"  # the default with a depth:
+    argv = [word for index, word in enumerate(argv)  # naming it or not is one run
+            if "--floor" not in argv[max(index - 1, 0):index + 1]]
+    assert "--floor" not in argv and "geometric" not in argv
     save_frame(folder, "rgb_b", depth_name="depth_b.npy")  # arrived later
     capsys.readouterr()
     assert main(argv) == 0

@@ -237,7 +237,7 @@ def _device(task: CompleteTask) -> str:
 def build_context(task: CompleteTask) -> tuple[Context, float]:
     from flatlands.frontend.bev import BEVConfig
 
-    floor = task.floor or ("geometric" if task.depth is not None else "segformer")
+    floor = floor_source(task)
     _check_arguments(task, floor)
     config = front_end_config(task.outlier_std_ratio, task.outlier_rule, seed=task.seed)
     if task.range_m is not None:
@@ -397,6 +397,12 @@ def _batch_frames(task: CompleteTask, folder: Path) -> list[tuple[Path, Path | N
     return frames
 
 
+def floor_source(task: CompleteTask) -> str:
+    """Where the floor pixels come from: ``--floor``, else geometric with a depth and
+    SegFormer without."""
+    return task.floor or ("geometric" if task.depth is not None else "segformer")
+
+
 BATCH_UNSET: tuple[str, ...] = ("out", "overwrite", "quiet", "device")
 """Task fields that do not change a batch's outputs (not compared when it resumes)."""
 
@@ -408,6 +414,7 @@ def batch_settings(task: CompleteTask) -> dict[str, Any]:
     for name in ("image", "depth"):  # the same folders however they are typed
         if values[name] is not None:
             values[name] = str(Path(values[name]).resolve())
+    values["floor"] = floor_source(task)  # the default, named or not, is the same run
     return json.loads(json.dumps(values))  # tuples -> lists, as read back
 
 
@@ -495,7 +502,8 @@ def _run_batch(task: CompleteTask, folder: Path) -> int:
     atomic_write_json(out / "frames.json", report)  # also when every frame was done before
     counts = {status: sum(record["status"] == status for record in records)
               for status in ("completed", "rejected", "error")}
-    earlier = f" ({len(done)} by an earlier run)" if done else ""
+    resumed = sum(image.name in done for image, _ in frames)
+    earlier = f" ({resumed} by an earlier run)" if resumed else ""
     print(f"{len(records)} frames: {counts['completed']} completed{earlier}, "
           f"{counts['rejected']} rejected, {counts['error']} with bad input; see "
           f"{out / 'frames.json'}")
