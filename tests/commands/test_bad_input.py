@@ -377,6 +377,18 @@ def test_e2e_refuses_a_folder_of_other_files_before_any_work(trajectory, tmp_pat
     assert (evaluation / "per_observation.csv").read_bytes() == before
 
 
+def test_fuse_checks_its_out_before_any_frame(tmp_path) -> None:
+    for out in (tmp_path / "notes.txt", tmp_path / "mine"):
+        if out.name == "mine":
+            out.mkdir()
+            (out / "thesis.tex").write_text("x")
+        else:
+            out.write_text("x")
+        status, printed = _run(["fuse", str(tmp_path / "no_frames"), "--trajectory",
+                                str(tmp_path / "t.txt"), "--out", str(out), "--overwrite"])
+        assert status == 2 and f"{out}: " in printed and "no_frames" not in printed, printed
+
+
 def test_the_current_folder_is_never_an_output_to_replace(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     (tmp_path / "keep.txt").write_text("x")

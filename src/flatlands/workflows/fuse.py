@@ -41,7 +41,12 @@ from typing import Any
 import numpy as np
 
 from flatlands.errors import FlatLandsDataError
-from flatlands.files import atomic_write, atomic_write_json, atomic_write_text
+from flatlands.files import (
+    atomic_write,
+    atomic_write_json,
+    atomic_write_text,
+    check_replaceable,
+)
 from flatlands.grid import CELL_SIZE_M
 
 FREE_LEVEL, OCCUPIED_LEVEL, UNKNOWN_LEVEL = 254, 0, 205
@@ -518,9 +523,7 @@ def fuse(task: FuseTask) -> int:
                                  f"--free-threshold <= 1, got {task.occupied_threshold} and "
                                  f"{task.free_threshold}")
     out = Path(task.out)
-    if out.exists() and not task.overwrite:
-        raise FlatLandsDataError(out, "output folder already exists (use --overwrite to "
-                                 "replace it)")
+    check_replaceable(out, "summary.json", "flatlands fuse", task.overwrite)
     frames = list_frames(task)
     complete_task = _complete_task(task)
     from_bag = frames[0].rgb is not None
