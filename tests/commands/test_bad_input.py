@@ -494,3 +494,9 @@ def test_a_folder_of_other_files_is_named_so_with_or_without_overwrite(tmp_path)
         status, printed = _run(["demo", "--method", "all_floor", "--out", str(mine), *extra])
         assert status == 2 and "holds files that are not a flatlands demo output" in printed
         assert "use --overwrite" not in printed
+
+
+def test_compare_refuses_the_options_of_a_run(tmp_path, evaluation) -> None:
+    status, printed = _run(["evaluate", "--compare", str(evaluation), "--method", "all_floor"])
+    assert status == 2
+    assert "--compare combines finished runs; it takes no --method" in printed

@@ -67,6 +67,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
     if args.compare:
+        ignored = [option for option, value in (("--data", args.data), ("--method", args.method),
+                                                ("--predictions", args.predictions))
+                   if value is not None]
+        if ignored:
+            parser.error(f"--compare combines finished runs; it takes no {ignored[0]}")
         print(compare(args.compare, args.out))
         return 0
     if args.data is None or args.out is None:
