@@ -500,3 +500,17 @@ def test_compare_refuses_the_options_of_a_run(tmp_path, evaluation) -> None:
     status, printed = _run(["evaluate", "--compare", str(evaluation), "--method", "all_floor"])
     assert status == 2
     assert "--compare combines finished runs; it takes no --method" in printed
+
+
+@pytest.mark.parametrize("command, marker", [("evaluate", "run.json"),
+                                             ("predict", "predictions.json")])
+def test_evaluate_and_predict_resume_only_their_own_folder(command, marker, tmp_path,
+                                                           tiny_release) -> None:
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    status, printed = _run(DATA_COMMANDS[command](tiny_release, mine))
+    assert status == 2
+    assert (f"{mine}: holds files that are not a flatlands {command} output (no {marker})"
+            in printed)
+    assert [path.name for path in mine.iterdir()] == ["notes.txt"]

@@ -11,8 +11,15 @@ from tqdm import tqdm
 from flatlands.errors import FlatLandsDataError
 from flatlands.evaluation.runner import subset_indices
 from flatlands.evaluation.sources import MethodSamples
+from flatlands.files import check_replaceable
 from flatlands.io.data import open_observations
-from flatlands.predictions import prediction_path, read_info, write_info, write_prediction
+from flatlands.predictions import (
+    INFO_FILE,
+    prediction_path,
+    read_info,
+    write_info,
+    write_prediction,
+)
 
 
 def predict(
@@ -37,6 +44,7 @@ def predict(
         ``{"written": n, "existing": n, "skipped_invalid": n}``.
     """
     out = Path(out)
+    check_replaceable(out, INFO_FILE, "flatlands predict")  # resumes only its own folder
     info = {**source.describe(), "split": split}
     if every != 1:
         info["every"] = every

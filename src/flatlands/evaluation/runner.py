@@ -44,6 +44,7 @@ from flatlands.evaluation.tables import render_tables, summarize
 from flatlands.files import (
     atomic_write_json,
     atomic_write_text,
+    check_replaceable,
     csv_text,
     nan_to_none,
     none_to_nan,
@@ -201,6 +202,7 @@ def evaluate(
         The summary dict (also written to ``OUT/summary.json``).
     """
     out = Path(out)
+    check_replaceable(out, RUN_FILE, "flatlands evaluate")  # resumes or replaces only its own
     if not 0.0 < free_threshold <= 1.0:
         raise FlatLandsDataError("--free-threshold", f"must be in (0, 1], got {free_threshold}")
     observations = open_observations(
