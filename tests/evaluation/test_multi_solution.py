@@ -318,6 +318,13 @@ def test_command_end_to_end(all_subcommands, scene_release, tmp_path, capsys):
     assert status == 2
     error = capsys.readouterr().err
     assert str(scene_release) in error and "A1" in error
+    assert error.startswith("flatlands multisolution: error: --group A1 x2: no observation A1")
+    # a release folder's name given as the id: the hint says to drop the prefix
+    status = cli.main(["multisolution", "--data", str(scene_release), "--group", "obs_x1", "x2",
+                       "--methods", "all_floor", "--out", str(out), "--quiet"])
+    assert status == 2
+    assert ("ids are folder names without 'obs_', e.g. x1"
+            in capsys.readouterr().err)
     status = cli.main(["multisolution", "--data", str(scene_release), "--group", "x1", "x4",
                        "--group", "y1", "y2", "--methods", "all_floor", "--out", str(out),
                        "--quiet"])

@@ -107,8 +107,13 @@ def explicit_cases(data: Observations, where: str,
     for number, ids in enumerate(groups):
         missing = [obs_id for obs_id in ids if obs_id not in index]
         if missing:
-            raise FlatLandsDataError(where, f"no observation {', '.join(missing)} "
-                                     "(in the chosen --split)")
+            folders = [obs_id for obs_id in missing  # a release folder's name, obs_<id>
+                       if obs_id.startswith("obs_") and obs_id[4:] in index]
+            hint = (f"; ids are folder names without 'obs_', e.g. {folders[0][4:]}"
+                    if folders else "")
+            raise FlatLandsDataError(f"--group {' '.join(ids)}", f"no observation "
+                                     f"{', '.join(missing)} in {where} (in the chosen "
+                                     f"--split){hint}")
         cases.append(build_case([data[index[obs_id]] for obs_id in ids], f"case_{number:03d}"))
     return cases
 
