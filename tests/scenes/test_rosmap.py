@@ -158,9 +158,11 @@ def test_missing_files_unreadable_image_and_empty_floor(tmp_path):
     with pytest.raises(FlatLandsDataError, match="empty floor"):
         load_rosmap_scene(walls_only)
     broken = tmp_path / "broken.yaml"
-    broken.write_text("image: [unclosed\n")
-    with pytest.raises(FlatLandsDataError, match="YAML"):
+    broken.write_text("image: room.png\nresolution: [0.05\norigin: [0, 0, 0]\n")
+    with pytest.raises(FlatLandsDataError) as raised:
         load_rosmap_scene(broken)
+    assert raised.value.rule == ("not a readable YAML map file at line 3, column 7: "
+                                 "expected ',' or ']', but got ':'")  # one line
 
 
 def test_find_rosmaps(tmp_path):

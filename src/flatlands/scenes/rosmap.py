@@ -88,6 +88,11 @@ def read_map_yaml(yaml_path: str | Path) -> dict[str, Any]:
         raise FlatLandsDataError(path, "map file not found")
     try:
         meta = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.MarkedYAMLError as error:  # one line: where and what, not the parser's dump
+        mark = error.problem_mark
+        where = "" if mark is None else f" at line {mark.line + 1}, column {mark.column + 1}"
+        raise FlatLandsDataError(path, f"not a readable YAML map file{where}: "
+                                 f"{error.problem}") from error
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
         raise FlatLandsDataError(path, f"not a readable YAML map file: {error}") from error
     if not isinstance(meta, dict):
