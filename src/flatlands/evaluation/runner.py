@@ -362,9 +362,10 @@ def compare(outputs: Sequence[str | Path], out: str | Path | None = None) -> str
     """
     summaries = [load_summary(path) for path in outputs]
     text = render_tables(summaries)
-    differing = [f"{summary['method']} ({path})" for path, summary in zip(outputs, summaries,
-                                                                          strict=True)
-                 if _scored_ids(path) != _scored_ids(outputs[0])]
+    reference = _scored_ids(outputs[0])
+    differing = [f"{summary['method']} ({path})"
+                 for path, summary in zip(outputs[1:], summaries[1:], strict=True)
+                 if _scored_ids(path) != reference]
     if differing:
         title, rest = text.split("\n", 1)
         text = (f"{title}\n\n> Rows scored on other observations than "
