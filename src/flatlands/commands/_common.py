@@ -12,6 +12,7 @@ from flatlands.errors import FlatLandsDataError
 from flatlands.inference import RUNTIMES, SOLVERS
 from flatlands.io.release import DEFAULT_OOD_SOURCES
 from flatlands.observation import CONDITIONINGS
+from flatlands.training.config import MAX_SEED
 
 REPORT_EXTRA: tuple[str, ...] = ("matplotlib", "markdown")
 """Packages of the ``report`` extra."""
@@ -67,7 +68,7 @@ candidate pool)."""
 COUNT = NumberRule(int, 0)
 """Counts where 0 means none or never (``--limit``, ``--workers``, ``--gallery``, ...)."""
 
-SEED = NumberRule(int, 0, maximum=2**63 - 1)
+SEED = NumberRule(int, 0, maximum=MAX_SEED)
 """Seeds: non-negative (NumPy's ``SeedSequence``) and within a signed 64-bit integer
 (``torch.manual_seed``)."""
 
